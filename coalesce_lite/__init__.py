@@ -1,0 +1,21 @@
+"""coalesce_lite: COALESCE (Yin et al., 3DV 2020) on a CPU, one module per stage.
+
+Stages so far
+-------------
+surface   : labelled surface samples and distances to the segmentation boundary
+erosion   : point erosion (network inputs) and mesh erosion with boundary loops
+occupancy : exact inside/outside tests for watertight meshes
+sampling  : joint-focused occupancy samples (paper section 3.2)
+viz       : headless renders and figures (imported on demand: ``coalesce_lite.viz``)
+"""
+from .surface import SurfaceSamples, sample_surface, segmentation_boundary, boundary_distance
+from .erosion import PartPoints, erode, erode_points, boundary_loops
+from .occupancy import contains
+from .sampling import JointSamples, joint_focused_samples
+
+__all__ = [
+    "SurfaceSamples", "sample_surface", "segmentation_boundary", "boundary_distance",
+    "PartPoints", "erode", "erode_points", "boundary_loops",
+    "contains", "JointSamples", "joint_focused_samples",
+]
+__version__ = "0.1.0"

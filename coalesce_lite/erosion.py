@@ -1,0 +1,2 @@
+"""Placeholder: being written."""
+PartPoints = erode = erode_points = boundary_loops = None

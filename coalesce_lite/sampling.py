@@ -1,0 +1,2 @@
+"""Placeholder: being written."""
+JointSamples = joint_focused_samples = None

@@ -1,0 +1,2 @@
+"""Placeholder: being written."""
+SurfaceSamples = sample_surface = segmentation_boundary = boundary_distance = None
