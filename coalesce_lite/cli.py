@@ -33,6 +33,8 @@ def _parser() -> argparse.ArgumentParser:
     build.add_argument("--resolution", type=int, default=256, help="voxel grid of the joint volume")
     build.add_argument("--shapes-only", action="store_true",
                        help="store only the labelled meshes, no points or samples")
+    build.add_argument("--overwrite", action="store_true",
+                       help="rebuild a folder that holds a dataset of another configuration")
     return p
 
 
@@ -44,12 +46,19 @@ def main(argv=None) -> int:
             run_demo(args.out, n_chairs=args.chairs, n_mugs=args.mugs, seed=args.seed)
         elif args.command == "data" and args.data_command == "build":
             from .data import build_training_dataset
-            build_training_dataset(args.category, args.count, args.out, seed=args.seed, tau=args.tau,
-                                   n_samples=args.samples, resolution=args.resolution,
-                                   shapes_only=args.shapes_only)
+            ds = build_training_dataset(args.category, args.count, args.out, seed=args.seed,
+                                        tau=args.tau, n_samples=args.samples,
+                                        resolution=args.resolution, shapes_only=args.shapes_only,
+                                        overwrite=args.overwrite)
+            print(f"{len(ds)} {args.category} shapes in {args.out} "
+                  f"({len(ds.train)} train, {len(ds.test)} test; configuration {ds.config_hash})")
     except ValueError as err:
         print(f"coalesce-lite: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("coalesce-lite: interrupted; nothing half-written is left, run the same command "
+              "again to resume", file=sys.stderr)
+        return 130
     return 0
 
 

@@ -177,7 +177,9 @@ def build_shape(category: str, part_names, parts: dict, *, seed: int, style: dic
         solids.append(s)
         ids.append(s.original_id())
         labels.append(part_names.index(name))
-    union = mf.Manifold.batch_boolean(solids, mf.OpType.Add)
+    # simplify() at the solid's own tolerance (~1e-13) only drops degenerate
+    # (zero-area) triangles that the boolean can leave; vertices stay a subset.
+    union = mf.Manifold.batch_boolean(solids, mf.OpType.Add).simplify()
     out = union.to_mesh64()
     verts = np.asarray(out.vert_properties, dtype=np.float64)[:, :3]
     faces = np.asarray(out.tri_verts, dtype=np.int64)

@@ -1,0 +1,295 @@
+"""``coalesce-lite demo``: generate, label, erode and render a few chairs and mugs.
+
+The demo is the course in miniature so far: every shape goes through the
+stages in :data:`STAGES` and every stage adds a picture (a gallery row) and
+files.  Later milestones append stages (alignment, joint synthesis, stitching)
+without touching the rest.
+
+Written to ``out_dir``::
+
+    gallery.png                    one row per (category, stage)
+    meshes/chair_000.ply           labelled mesh: per-face colours and a "label" property
+    meshes/chair_000_seat_eroded.ply   each eroded part on its own
+    index.json                     every shape: seed, style, faces, files
+    README.txt                     what the files are
+
+>>> from coalesce_lite.demo import run_demo
+>>> result = run_demo("demo_output", n_chairs=1, n_mugs=1)   # doctest: +SKIP
+"""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ._checks import check_seed, check_tau
+
+__all__ = ["run_demo", "STAGES"]
+
+GALLERY_PANEL = (320, 320)  # pixels per gallery panel
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
+
+
+@dataclass
+class DemoShape:
+    """One generated shape and what the stages made of it."""
+
+    name: str                   # "chair_000"
+    category: str
+    seed: int
+    shape: object               # data_gen.LabeledShape
+    panels: dict = field(default_factory=dict)   # stage -> (image, title)
+    files: dict = field(default_factory=dict)    # stage -> list of relative paths
+    results: dict = field(default_factory=dict)  # stage -> stage output (e.g. eroded parts)
+
+
+# ----------------------------------------------------------------------------- writing
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same folder."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600 files; use the usual mode
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _coloured_ply(mesh, colors_rgb, labels=None) -> bytes:
+    """Binary PLY bytes of ``mesh`` with per-face RGB colours (and labels)."""
+    import trimesh
+
+    out = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
+    rgba = np.concatenate([colors_rgb, np.full((len(colors_rgb), 1), 255, np.uint8)], axis=1)
+    out.visual.face_colors = rgba
+    if labels is not None:
+        out.face_attributes["label"] = np.asarray(labels, dtype=np.int32)
+    return out.export(file_type="ply", include_attributes=labels is not None)
+
+
+def _check_out_dir(out_dir) -> Path:
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"out_dir {str(out)!r} is a file, not a folder")
+    try:
+        (out / "meshes").mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".write-test.", dir=out / "meshes")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        raise ValueError(f"out_dir {str(out)!r} is not writable: {err.strerror or err}") from None
+    return out
+
+
+# ----------------------------------------------------------------------------- stages
+# A stage is a function (DemoShape, out: Path, options: dict) -> None that may
+# set item.panels[stage], item.files[stage] and item.results[stage].
+
+def _stage_shape(item: DemoShape, out: Path, options: dict) -> None:
+    from . import viz
+
+    s = item.shape
+    table = np.array([np.round(np.asarray(viz.part_color(n)) * 255) for n in s.part_names], np.uint8)
+    rel = f"meshes/{item.name}.ply"
+    _write_atomic(out / rel, _coloured_ply(s.mesh, table[s.face_labels], s.face_labels))
+    item.files["shape"] = [rel]
+    styles = ", ".join(f"{k}: {v}" for k, v in s.style.items())
+    title = f"{item.category} {item.seed}\n{styles}" if styles else f"{item.category} {item.seed}"
+    item.panels["shape"] = (viz.render_shape(s.mesh, s.face_labels, s.part_names, size=GALLERY_PANEL),
+                            title)
+
+
+def _stage_erode(item: DemoShape, out: Path, options: dict) -> None:
+    from . import viz
+    from .erosion import erode
+
+    s, tau = item.shape, options["tau"]
+    parts = {n: m for n, m in erode(s.mesh, s.face_labels, s.part_names, tau=tau).items()
+             if m is not None and len(m.faces)}
+    item.results["erode"] = parts
+    files = []
+    for name in sorted(parts):
+        rgb = np.round(np.asarray(viz.part_color(name)) * 255).astype(np.uint8)
+        rel = f"meshes/{item.name}_{name}_eroded.ply"
+        _write_atomic(out / rel, _coloured_ply(parts[name], np.tile(rgb, (len(parts[name].faces), 1))))
+        files.append(rel)
+    item.files["erode"] = files
+    item.panels["erode"] = (viz.render_parts(parts, size=GALLERY_PANEL),
+                            f"{item.category} {item.seed} eroded\n(tau {tau:g}, loops in black)")
+
+
+#: The demo's stages in order: (name, function, gallery-row label).
+STAGES = [
+    ("shape", _stage_shape, "labelled shapes"),
+    ("erode", _stage_erode, "eroded parts and boundary loops"),
+]
+
+
+# ----------------------------------------------------------------------------- gallery
+
+def _gallery(items: list, out: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    from . import viz
+
+    by_cat = {}
+    for it in items:
+        by_cat.setdefault(it.category, []).append(it)
+    ncols = max(len(v) for v in by_cat.values())
+    images, titles = [], []
+    for cat_items in by_cat.values():
+        for stage, _, _ in STAGES:
+            row = [it.panels[stage] for it in cat_items if stage in it.panels]
+            if not row:
+                continue
+            row += [(None, "")] * (ncols - len(row))  # empty panels
+            images += [im for im, _ in row]
+            titles += [t for _, t in row]
+    fig = viz.show_grid(images, titles=titles, ncols=ncols)
+    try:
+        return viz.save_png(fig, out / "gallery.png")
+    finally:
+        plt.close(fig)
+
+
+def _readme(items: list, options: dict) -> str:
+    lines = [
+        "coalesce-lite demo output",
+        "=========================",
+        "",
+        f"{len(items)} procedural shapes (seed {options['seed']} onwards), each labelled by part,",
+        f"then eroded: every part loses the surface within tau = {options['tau']:g} (a fraction of the",
+        "bounding-box diagonal) of the other parts, leaving open parts with boundary loops.",
+        "",
+        "gallery.png                    one row per category and stage",
+        "meshes/<name>.ply              watertight labelled mesh; per-face RGB colours (the course",
+        "                               palette) and an integer face property 'label'",
+        "meshes/<name>_<part>_eroded.ply  one eroded (open) part, in that part's colour",
+        "index.json                     per shape: category, seed, style, face count, files",
+        "",
+        "Shapes:",
+    ]
+    for it in items:
+        style = ", ".join(f"{k}={v}" for k, v in it.shape.style.items())
+        lines.append(f"  {it.name}: seed {it.seed}, {style}")
+    return "\n".join(lines) + "\n"
+
+
+# ----------------------------------------------------------------------------- main job
+
+def run_demo(out_dir, n_chairs: int = 4, n_mugs: int = 4, seed: int = 0, *, tau: float = 0.05,
+             progress: bool = True, verbose: bool = True) -> dict:
+    """Generate chairs and mugs, erode them, write meshes and a gallery PNG.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        Output folder (created if missing).  Files in it are replaced atomically.
+    n_chairs, n_mugs : int
+        How many of each (>= 0, not both 0).  Shape ``i`` of a category uses
+        ``data_gen.generate(category, seed + i)``.
+    seed : int
+        First seed.
+    tau : float
+        Erosion radius as a fraction of the bounding-box diagonal.
+    progress : bool
+        Show a tqdm progress bar (on stderr).
+    verbose : bool
+        Print a short summary of what was written, with timings.
+
+    Returns
+    -------
+    result : dict
+        ``"out_dir"`` (Path), ``"gallery"``, ``"index"``, ``"readme"`` (Paths),
+        ``"meshes"`` and ``"parts"`` (lists of Paths), ``"shapes"`` (the index
+        entries) and ``"timings"`` (seconds per stage plus ``"total"``).
+
+    Raises
+    ------
+    ValueError
+        If a count is negative or not an integer, both are 0, or ``out_dir``
+        is a file or cannot be written.
+
+    Examples
+    --------
+    >>> r = run_demo("demo_output", n_chairs=1, n_mugs=1, progress=False)  # doctest: +SKIP
+    >>> sorted(p.name for p in r["meshes"])                                 # doctest: +SKIP
+    ['chair_000.ply', 'mug_000.ply']
+    """
+    t_start = time.perf_counter()
+    counts = {}
+    for category, n in (("chair", n_chairs), ("mug", n_mugs)):
+        if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)):
+            raise ValueError(f"n_{category}s must be an integer, got {n!r}")
+        if n < 0:
+            raise ValueError(f"n_{category}s must be >= 0, got {n}")
+        counts[category] = int(n)
+    if sum(counts.values()) == 0:
+        raise ValueError("nothing to do: n_chairs and n_mugs are both 0")
+    seed = check_seed(seed)
+    options = {"tau": check_tau(tau), "seed": seed}
+    out = _check_out_dir(out_dir)
+
+    import data_gen
+    from tqdm.auto import tqdm
+
+    jobs = [(cat, seed + i, f"{cat}_{i:03d}") for cat, n in counts.items() for i in range(n)]
+    timings = {"generate": 0.0} | {name: 0.0 for name, _, _ in STAGES}
+    items = []
+    bar = tqdm(total=len(jobs) * (1 + len(STAGES)), desc="demo", unit="step", disable=not progress)
+    try:
+        for category, shape_seed, name in jobs:
+            bar.set_postfix_str(name)
+            t = time.perf_counter()
+            item = DemoShape(name, category, shape_seed, data_gen.generate(category, shape_seed))
+            timings["generate"] += time.perf_counter() - t
+            bar.update()
+            for stage, run, _ in STAGES:
+                t = time.perf_counter()
+                run(item, out, options)
+                timings[stage] += time.perf_counter() - t
+                bar.update()
+            items.append(item)
+    finally:
+        bar.close()
+
+    t = time.perf_counter()
+    gallery = _gallery(items, out)
+    timings["gallery"] = time.perf_counter() - t
+
+    entries = []
+    for it in items:
+        s = it.shape
+        entries.append({
+            "name": it.name, "category": it.category, "seed": it.seed, "style": dict(s.style),
+            "parts": s.present_parts, "faces": int(len(s.mesh.faces)),
+            "files": {stage: list(files) for stage, files in it.files.items()},
+        })
+    index = {"tau": options["tau"], "first_seed": seed, "stages": [name for name, _, _ in STAGES],
+             "gallery": "gallery.png", "shapes": entries}
+    _write_atomic(out / "index.json", (json.dumps(index, indent=2) + "\n").encode("utf-8"))
+    _write_atomic(out / "README.txt", _readme(items, options).encode("utf-8"))
+    timings["total"] = time.perf_counter() - t_start
+
+    meshes = [out / f for it in items for f in it.files.get("shape", [])]
+    parts = [out / f for it in items for f in it.files.get("erode", [])]
+    if verbose:
+        per_stage = ", ".join(f"{k} {v:.1f} s" for k, v in timings.items() if k != "total")
+        plural = lambda n, word: f"{n} {word}" + ("" if n == 1 else "s")  # noqa: E731
+        print(f"coalesce-lite demo: {plural(counts['chair'], 'chair')}, {plural(counts['mug'], 'mug')} -> {out}")
+        print(f"  gallery.png, index.json, README.txt, {len(meshes)} labelled meshes, "
+              f"{len(parts)} eroded parts in meshes/")
+        print(f"  took {timings['total']:.1f} s ({per_stage})")
+    return {"out_dir": out, "gallery": gallery, "index": out / "index.json",
+            "readme": out / "README.txt", "meshes": meshes, "parts": parts,
+            "shapes": entries, "timings": timings}

@@ -1,0 +1,591 @@
+"""Headless pictures for the course: labelled shapes, eroded parts, points, samples.
+
+Everything renders off-screen with PyVista (VTK through EGL, no display needed)
+and comes back as an ``(H, W, 3) uint8`` image, so that notebooks can put the
+renders side by side with :func:`show_grid` and save them with :func:`save_png`.
+Renders are deterministic: the same input gives the same pixels.
+
+Conventions shared by the whole course
+
+* one colour per part name (:data:`PART_COLORS`), the same in every notebook;
+* a light background and one fixed camera per category (:data:`CAMERAS`):
+  shapes are normalised (bbox centre at the origin, bbox diagonal 1), so a
+  fixed camera frames every chair the same way and cuts nothing off.
+
+>>> import data_gen
+>>> from coalesce_lite import viz
+>>> shape = data_gen.generate("chair", seed=0)
+>>> img = viz.render_shape(shape.mesh, shape.face_labels, shape.part_names, title="chair 0")
+>>> img.shape, img.dtype
+((480, 480, 3), dtype('uint8'))
+"""
+from __future__ import annotations
+
+import colorsys
+import hashlib
+import os
+import tempfile
+from pathlib import Path
+
+os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pyvista as pv  # noqa: E402
+import trimesh  # noqa: E402
+
+from ._checks import check_labels, check_mesh, check_points  # noqa: E402
+
+pv.OFF_SCREEN = True
+
+__all__ = ["PART_COLORS", "BACKGROUND", "CAMERAS", "SAMPLE_COLORS", "part_color",
+           "render_shape", "render_parts", "render_points", "render_samples",
+           "show_grid", "save_png"]
+
+#: RGB floats in [0, 1] for every part name of the course (ShapeNet-part names).
+#: A mug's ``body`` and an airplane's ``body`` share a colour.
+PART_COLORS: dict[str, tuple[float, float, float]] = {
+    "back": (0.90, 0.49, 0.20),    # orange
+    "seat": (0.26, 0.52, 0.78),    # blue
+    "leg": (0.36, 0.67, 0.38),     # green
+    "arm": (0.78, 0.38, 0.64),     # magenta
+    "body": (0.35, 0.66, 0.74),    # teal
+    "handle": (0.91, 0.39, 0.36),  # coral
+    "wing": (0.55, 0.45, 0.78),    # violet
+    "tail": (0.88, 0.72, 0.25),    # mustard
+    "engine": (0.55, 0.56, 0.60),  # slate
+}
+
+#: Background of every render (light warm grey).
+BACKGROUND = (0.965, 0.965, 0.955)
+#: Colour of boundary loops and normals.
+LINE_COLOR = (0.12, 0.12, 0.15)
+
+#: Occupancy-sample colours: (group, occupancy) -> RGB.  Group 0 is the joint
+#: volume (inside blue, outside dark yellow as in the paper's Fig. 4), groups 1
+#: and 2 lie away from the joints and are drawn in paler, greyer tones.
+SAMPLE_COLORS: dict[tuple[int, int], tuple[float, float, float]] = {
+    (0, 1): (0.13, 0.35, 0.80),
+    (0, 0): (0.78, 0.60, 0.05),
+    (1, 1): (0.55, 0.64, 0.80),
+    (1, 0): (0.76, 0.72, 0.58),
+    (2, 1): (0.66, 0.70, 0.78),
+    (2, 0): (0.70, 0.70, 0.70),
+}
+
+#: Camera per category: unit view direction (from the focal point towards the
+#: camera) and view-up.  Chairs face +z (3/4 front view from slightly above);
+#: mugs have the handle towards +x (seen from the front, above the rim).
+CAMERAS: dict[str, dict[str, tuple[float, float, float]]] = {
+    "chair": {"direction": (0.62, 0.42, 0.66), "up": (0.0, 1.0, 0.0)},
+    "mug": {"direction": (0.20, 0.58, 0.79), "up": (0.0, 1.0, 0.0)},
+    "airplane": {"direction": (0.55, 0.55, 0.63), "up": (0.0, 1.0, 0.0)},
+}
+_CATEGORY_PARTS = {
+    "chair": {"back", "seat", "leg", "arm"},
+    "mug": {"body", "handle"},
+    "airplane": {"wing", "tail", "engine"},
+}
+_VIEW_ANGLE = 30.0  # degrees, VTK's default
+
+
+def part_color(name: str) -> tuple[float, float, float]:
+    """Colour of part ``name``: from :data:`PART_COLORS`, else a fixed hash colour.
+
+    Parameters
+    ----------
+    name : str
+
+    Returns
+    -------
+    rgb : tuple of 3 floats in [0, 1]
+
+    Examples
+    --------
+    >>> part_color("seat") == PART_COLORS["seat"]
+    True
+    >>> part_color("cushion") == part_color("cushion")   # same every run
+    True
+    """
+    if name in PART_COLORS:
+        return PART_COLORS[name]
+    digest = hashlib.md5(str(name).encode("utf-8")).digest()
+    hue = digest[0] / 256.0
+    return tuple(float(c) for c in colorsys.hsv_to_rgb(hue, 0.55, 0.80))
+
+
+# --------------------------------------------------------------------------- helpers
+
+def _check_size(size) -> tuple[int, int]:
+    try:
+        w, h = (int(s) for s in size)
+    except (TypeError, ValueError):
+        raise ValueError(f"size must be (width, height) in pixels, got {size!r}") from None
+    if not (16 <= w <= 4096 and 16 <= h <= 4096):
+        raise ValueError(f"size must be between 16 and 4096 pixels per side, got {size!r}")
+    return w, h
+
+
+def _category_of(names) -> str:
+    names = set(names)
+    for category in ("airplane", "chair", "mug"):
+        if names & _CATEGORY_PARTS[category]:
+            return category
+    return "chair"
+
+
+def _camera(camera, points: np.ndarray, default: str):
+    """A pyvista camera position ``[position, focal point, view up]``.
+
+    The focal point is the origin (shapes are centred) and the distance fits a
+    sphere of radius max(0.5, farthest point), so every shape of a category is
+    seen from the same place and nothing is clipped.
+    """
+    if camera is None:
+        camera = default
+    if isinstance(camera, str):
+        if camera not in CAMERAS:
+            raise ValueError(f"unknown camera {camera!r}: use one of {sorted(CAMERAS)} or "
+                             "[position, focal_point, view_up]")
+        radius = max(0.5, float(np.linalg.norm(points, axis=1).max())) if len(points) else 0.5
+        distance = 1.12 * radius / np.sin(np.radians(_VIEW_ANGLE / 2))
+        d = np.asarray(CAMERAS[camera]["direction"], dtype=float)
+        d /= np.linalg.norm(d)
+        return [tuple(d * distance), (0.0, 0.0, 0.0), CAMERAS[camera]["up"]]
+    try:
+        cpos = [tuple(float(x) for x in v) for v in camera]
+    except (TypeError, ValueError):
+        raise ValueError(f"camera must be a category name or [position, focal_point, view_up], "
+                         f"got {camera!r}") from None
+    if len(cpos) != 3 or any(len(v) != 3 for v in cpos):
+        raise ValueError(f"camera must be [position, focal_point, view_up], got {camera!r}")
+    return cpos
+
+
+def _plotter(size) -> pv.Plotter:
+    """Off-screen plotter: light background, a headlight plus a key light from above."""
+    p = pv.Plotter(off_screen=True, window_size=list(size), lighting=None)
+    p.set_background(BACKGROUND)
+    p.add_light(pv.Light(light_type="headlight", intensity=0.5))
+    p.add_light(pv.Light(position=(1.5, 4.0, 2.5), focal_point=(0.0, 0.0, 0.0), intensity=0.65,
+                         light_type="scene light"))
+    return p
+
+
+def _finish(p: pv.Plotter, cpos, title) -> np.ndarray:
+    if title is not None:
+        p.add_text(str(title), position="upper_edge", font_size=11, color=LINE_COLOR)
+    p.camera_position = cpos
+    p.camera.view_angle = _VIEW_ANGLE
+    p.reset_camera_clipping_range()
+    p.enable_anti_aliasing("ssaa")
+    img = p.screenshot(return_img=True)
+    p.close()
+    return np.ascontiguousarray(img[..., :3], dtype=np.uint8)
+
+
+def _polydata(mesh: trimesh.Trimesh) -> pv.PolyData:
+    return pv.PolyData.from_regular_faces(np.asarray(mesh.vertices, dtype=np.float64),
+                                          np.asarray(mesh.faces, dtype=np.int64))
+
+
+def _rgb255(colors) -> np.ndarray:
+    return np.clip(np.round(np.asarray(colors, dtype=np.float64) * 255), 0, 255).astype(np.uint8)
+
+
+def _loop_lines(loops) -> pv.PolyData | None:
+    """Closed polylines through each loop's (K, 3) points."""
+    points, lines, start = [], [], 0
+    for loop in loops:
+        loop = np.asarray(loop, dtype=np.float64)
+        if len(loop) < 2:
+            continue
+        k = len(loop)
+        points.append(loop)
+        closed = not np.allclose(loop[0], loop[-1])
+        ids = list(range(start, start + k)) + ([start] if closed else [])
+        lines.append([len(ids)] + ids)
+        start += k
+    if not points:
+        return None
+    poly = pv.PolyData(np.concatenate(points))
+    poly.lines = np.concatenate([np.asarray(line, dtype=np.int64) for line in lines])
+    return poly
+
+
+def _part_loops(part: trimesh.Trimesh) -> list:
+    """Boundary loops of an open part as (K, 3) point arrays."""
+    from .erosion import boundary_loops  # lazy: viz must not import the whole pipeline
+
+    return [part.vertices[np.asarray(loop, dtype=np.int64)] for loop in boundary_loops(part)]
+
+
+# --------------------------------------------------------------------------- renders
+
+def render_shape(mesh, face_labels, part_names, *, title=None, size=(480, 480), camera=None,
+                 edges=False, smooth=True) -> np.ndarray:
+    """Render a labelled mesh with every face coloured by its part.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        The shape (normalised: centred, bbox diagonal 1, y up).
+    face_labels : (F,) int array
+        Part index of every face, ``0 <= face_labels < len(part_names)``.
+    part_names : sequence of str
+        Label ``i`` is ``part_names[i]``; also picks the camera (chair / mug).
+    title : str, optional
+        Drawn at the top of the image.
+    size : (int, int)
+        Image (width, height) in pixels.
+    camera : str or [position, focal_point, view_up], optional
+        A key of :data:`CAMERAS` or an explicit pyvista camera position;
+        default: the category's camera, guessed from ``part_names``.
+    edges : bool
+        Draw the triangle edges.
+    smooth : bool
+        Smooth shading across faces that meet at less than 40 degrees.
+
+    Returns
+    -------
+    image : (H, W, 3) uint8
+
+    Examples
+    --------
+    >>> img = render_shape(shape.mesh, shape.face_labels, shape.part_names)  # doctest: +SKIP
+    """
+    mesh = check_mesh(mesh)
+    names = list(part_names)
+    labels = check_labels(face_labels, len(mesh.faces), names)
+    size = _check_size(size)
+    cpos = _camera(camera, np.asarray(mesh.vertices), _category_of(names))
+    table = _rgb255([part_color(n) for n in names])
+    poly = _polydata(mesh)
+    poly.cell_data["rgb"] = table[labels]
+    p = _plotter(size)
+    p.add_mesh(poly, scalars="rgb", rgb=True, smooth_shading=smooth, split_sharp_edges=smooth,
+               feature_angle=40.0, show_edges=edges, edge_color=(0.25, 0.25, 0.28), line_width=0.5,
+               ambient=0.42, diffuse=0.62, specular=0.1, specular_power=20)
+    return _finish(p, cpos, title)
+
+
+def render_parts(parts, *, loops=True, title=None, size=(480, 480), camera=None,
+                 loop_width=5.0) -> np.ndarray:
+    """Render eroded (open) parts coloured by name, with their boundary loops.
+
+    Both sides of every face are shown; the inner side is darker so that the
+    open cuts read as holes.  Boundary loops come from
+    :func:`coalesce_lite.erosion.boundary_loops` and are drawn as thick dark lines.
+
+    Parameters
+    ----------
+    parts : dict of str to trimesh.Trimesh
+        Part name -> part mesh (``coalesce_lite.erode`` output); empty meshes are skipped.
+    loops : bool
+        Draw the boundary loops.
+    title, size, camera
+        As in :func:`render_shape` (the camera is guessed from the part names).
+    loop_width : float
+        Line width of the loops in pixels.
+
+    Returns
+    -------
+    image : (H, W, 3) uint8
+
+    Examples
+    --------
+    >>> img = render_parts(erode(shape.mesh, shape.face_labels, shape.part_names))  # doctest: +SKIP
+    """
+    if not isinstance(parts, dict) or not parts:
+        raise ValueError("parts must be a non-empty dict of part name -> trimesh.Trimesh")
+    for name, part in parts.items():
+        if not isinstance(part, trimesh.Trimesh):
+            raise ValueError(f"parts[{name!r}] must be a trimesh.Trimesh, got {type(part).__name__}")
+    shown = {n: m for n, m in parts.items() if len(m.faces)}
+    if not shown:
+        raise ValueError(f"every part is empty: {list(parts)}")
+    size = _check_size(size)
+    allpts = np.concatenate([check_mesh(m, f"parts[{n!r}]").vertices for n, m in shown.items()])
+    cpos = _camera(camera, allpts, _category_of(parts))
+    p = _plotter(size)
+    for name in sorted(shown):
+        part = shown[name]
+        rgb = np.asarray(part_color(name))
+        p.add_mesh(_polydata(part), color=rgb, smooth_shading=True, split_sharp_edges=True,
+                   feature_angle=40.0, ambient=0.42, diffuse=0.62, specular=0.1,
+                   backface_params={"color": tuple(0.55 * rgb), "ambient": 0.3, "diffuse": 0.6})
+        if loops:
+            lines = _loop_lines(_part_loops(part))
+            if lines is not None:
+                p.add_mesh(lines, color=LINE_COLOR, line_width=loop_width,
+                           render_lines_as_tubes=True, lighting=False)
+    return _finish(p, cpos, title)
+
+
+def render_points(points, *, labels=None, part_names=None, colors=None, point_size=7.0,
+                  normals=None, normal_length=0.025, title=None, size=(480, 480),
+                  camera=None) -> np.ndarray:
+    """Render a point cloud as small shaded spheres.
+
+    Parameters
+    ----------
+    points : (N, 3) float array
+    labels : (N,) int array, optional
+        Part index of every point, coloured with :data:`PART_COLORS` through
+        ``part_names`` (required with ``labels``).
+    part_names : sequence of str, optional
+    colors : (N, 3) or (3,) floats in [0, 1], optional
+        Explicit colours (instead of ``labels``).  Default: neutral grey.
+    point_size : float
+        Sphere diameter in pixels.
+    normals : (N, 3) float array, optional
+        Drawn as short dark segments of length ``normal_length``.
+    title, size, camera
+        As in :func:`render_shape`; the default camera comes from ``part_names``.
+
+    Returns
+    -------
+    image : (H, W, 3) uint8
+
+    Examples
+    --------
+    >>> s = sample_surface(shape.mesh, shape.face_labels, n=4096)  # doctest: +SKIP
+    >>> img = render_points(s.points, labels=s.labels, part_names=shape.part_names)  # doctest: +SKIP
+    """
+    pts = check_points(points)
+    if len(pts) == 0:
+        raise ValueError("points is empty")
+    if labels is not None and colors is not None:
+        raise ValueError("give labels (with part_names) or colors, not both")
+    if labels is not None:
+        if part_names is None:
+            raise ValueError("labels need part_names to pick the colours")
+        lab = np.asarray(labels)
+        if lab.ndim != 1 or len(lab) != len(pts):
+            raise ValueError(f"labels has shape {lab.shape}, expected ({len(pts)},): one label per point")
+        lab = check_labels(lab, len(pts), part_names)
+        rgb = _rgb255([part_color(n) for n in part_names])[lab]
+    elif colors is not None:
+        c = np.asarray(colors, dtype=np.float64)
+        if c.shape == (3,):
+            c = np.broadcast_to(c, pts.shape)
+        if c.shape != pts.shape or not np.all(np.isfinite(c)):
+            raise ValueError(f"colors must have shape (3,) or ({len(pts)}, 3), got {np.shape(colors)}")
+        if c.min() < 0 or c.max() > 1:
+            raise ValueError("colors must be RGB floats in [0, 1]")
+        rgb = _rgb255(c)
+    else:
+        rgb = np.broadcast_to(_rgb255((0.55, 0.57, 0.62)), pts.shape).copy()
+    if point_size <= 0:
+        raise ValueError(f"point_size must be positive, got {point_size}")
+    size = _check_size(size)
+    names = list(part_names) if part_names is not None else []
+    cpos = _camera(camera, pts, _category_of(names))
+    p = _plotter(size)
+    cloud = pv.PolyData(pts)
+    cloud.point_data["rgb"] = rgb
+    p.add_mesh(cloud, scalars="rgb", rgb=True, render_points_as_spheres=True, point_size=float(point_size),
+               ambient=0.4, diffuse=0.65)
+    if normals is not None:
+        n = check_points(normals, "normals")
+        if n.shape != pts.shape:
+            raise ValueError(f"normals has shape {n.shape}, expected {pts.shape}")
+        seg = np.stack([pts, pts + normal_length * n], axis=1).reshape(-1, 3)
+        lines = pv.PolyData(seg)
+        idx = np.arange(len(seg)).reshape(-1, 2)
+        lines.lines = np.hstack([np.full((len(idx), 1), 2), idx]).ravel()
+        p.add_mesh(lines, color=LINE_COLOR, line_width=1.0, lighting=False)
+    return _finish(p, cpos, title)
+
+
+def render_samples(samples, *, mesh=None, groups=(0, 1, 2), title=None, size=(480, 480),
+                   camera=None, point_size=5.0, mesh_opacity=0.18, max_points=None) -> np.ndarray:
+    """Render occupancy samples coloured by group and inside/outside.
+
+    Colours are :data:`SAMPLE_COLORS`: in the joint volume (group 0) inside
+    points are blue and outside points dark yellow, as in the paper's Fig. 4;
+    the samples away from the joints (groups 1, 2) are paler.
+
+    Parameters
+    ----------
+    samples : JointSamples or any object with ``.points (n, 3)``,
+        ``.occupancy (n,)`` (1 inside, 0 outside) and ``.group (n,)`` in {0, 1, 2}.
+    mesh : trimesh.Trimesh, optional
+        Drawn translucent behind the samples.
+    groups : sequence of int
+        Which groups to draw.
+    title, size, camera
+        As in :func:`render_shape`; default camera: chair (pass ``camera="mug"`` for mugs).
+        The view frames the mesh and the samples of groups 0 and 1; random
+        samples (group 2) far from the shape may fall outside the picture.
+    point_size : float
+    mesh_opacity : float in (0, 1]
+    max_points : int, optional
+        Draw a fixed, evenly strided subset of at most this many samples.
+
+    Returns
+    -------
+    image : (H, W, 3) uint8
+
+    Examples
+    --------
+    >>> s = joint_focused_samples(shape.mesh, shape.face_labels, shape.part_names)  # doctest: +SKIP
+    >>> img = render_samples(s, mesh=shape.mesh, groups=(0,))  # doctest: +SKIP
+    """
+    for attr in ("points", "occupancy", "group"):
+        if not hasattr(samples, attr):
+            raise ValueError(f"samples must have .points, .occupancy and .group; missing .{attr}")
+    pts = check_points(samples.points, "samples.points")
+    occ = np.asarray(samples.occupancy).reshape(-1)
+    grp = np.asarray(samples.group).reshape(-1)
+    if len(occ) != len(pts) or len(grp) != len(pts):
+        raise ValueError(f"samples.occupancy {np.shape(samples.occupancy)} and samples.group "
+                         f"{np.shape(samples.group)} must have one entry per point ({len(pts)})")
+    if len(occ) and not np.isin(occ, (0, 1)).all():
+        raise ValueError("samples.occupancy must be 0 (outside) or 1 (inside)")
+    if len(grp) and not np.isin(grp, (0, 1, 2)).all():
+        raise ValueError("samples.group must be 0, 1 or 2")
+    groups = tuple(int(g) for g in groups)
+    if not set(groups) <= {0, 1, 2} or not groups:
+        raise ValueError(f"groups must be a non-empty subset of (0, 1, 2), got {groups}")
+    if not 0 < mesh_opacity <= 1:
+        raise ValueError(f"mesh_opacity must lie in (0, 1], got {mesh_opacity}")
+    keep = np.isin(grp, groups)
+    if max_points is not None and keep.sum() > max_points:
+        idx = np.flatnonzero(keep)
+        stride = int(np.ceil(len(idx) / int(max_points)))
+        keep = np.zeros_like(keep)
+        keep[idx[::stride]] = True
+    pts, occ, grp = pts[keep], occ[keep].astype(int), grp[keep].astype(int)
+    size = _check_size(size)
+    # Frame the shape and the samples near it; random far samples (group 2) may
+    # fall outside the picture rather than shrink the shape.
+    ref = pts[grp < 2] if (grp < 2).any() else pts
+    if mesh is not None:
+        ref = np.concatenate([ref, check_mesh(mesh).vertices])
+    cpos = _camera(camera, ref, "chair")
+    p = _plotter(size)
+    if mesh is not None:
+        p.add_mesh(_polydata(mesh), color=(0.80, 0.80, 0.82), opacity=mesh_opacity,
+                   smooth_shading=True, split_sharp_edges=True, ambient=0.3)
+    if len(pts):
+        table = np.zeros((3, 2, 3), dtype=np.uint8)
+        for (g, o), c in SAMPLE_COLORS.items():
+            table[g, o] = _rgb255(c)
+        # Far groups first, so that the joint samples are drawn on top when depths tie.
+        order = np.argsort(-grp, kind="stable")
+        cloud = pv.PolyData(pts[order])
+        cloud.point_data["rgb"] = table[grp[order], occ[order]]
+        p.add_mesh(cloud, scalars="rgb", rgb=True, render_points_as_spheres=True,
+                   point_size=float(point_size), ambient=0.4, diffuse=0.65)
+    return _finish(p, cpos, title)
+
+
+# --------------------------------------------------------------------------- figures
+
+def show_grid(images, titles=None, ncols=4, figsize=None):
+    """Put images side by side in a matplotlib figure, a title on every panel.
+
+    Parameters
+    ----------
+    images : sequence of (H, W, 3) uint8 arrays
+        ``None`` leaves a panel empty (to start a new row, for example).
+    titles : sequence of str, optional
+        One per image.
+    ncols : int
+        Panels per row.
+    figsize : (float, float), optional
+        Inches; default 3 per panel.
+
+    Returns
+    -------
+    fig : matplotlib.figure.Figure
+        End the notebook cell with ``;`` or ``plt.show()``.
+
+    Examples
+    --------
+    >>> fig = show_grid([img, img], titles=["a", "b"], ncols=2)  # doctest: +SKIP
+    """
+    images = list(images)
+    if not images:
+        raise ValueError("images is empty")
+    for i, im in enumerate(images):
+        if im is None:
+            continue
+        a = np.asarray(im)
+        if a.ndim != 3 or a.shape[2] not in (3, 4):
+            raise ValueError(f"images[{i}] must have shape (H, W, 3) or (H, W, 4), got {a.shape}")
+    if titles is not None:
+        titles = [str(t) for t in titles]
+        if len(titles) != len(images):
+            raise ValueError(f"got {len(titles)} titles for {len(images)} images")
+    if int(ncols) < 1:
+        raise ValueError(f"ncols must be at least 1, got {ncols}")
+    ncols = min(int(ncols), len(images))
+    nrows = -(-len(images) // ncols)
+    if figsize is None:
+        figsize = (3.0 * ncols, 3.0 * nrows + (0.3 * nrows if titles else 0))
+    fig, axes = plt.subplots(nrows, ncols, figsize=figsize, squeeze=False)
+    for k, ax in enumerate(axes.ravel()):
+        ax.set_axis_off()
+        if k < len(images) and images[k] is not None:
+            ax.imshow(np.asarray(images[k]))
+            if titles is not None:
+                ax.set_title(titles[k], fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def save_png(image_or_figure, path) -> Path:
+    """Write an image array or a matplotlib figure to ``path`` as PNG, atomically.
+
+    The picture goes to a temporary file in the same folder, which then
+    replaces ``path`` (``os.replace``): a reader never sees a half-written file.
+    Missing parent folders are created.
+
+    Parameters
+    ----------
+    image_or_figure : (H, W, 3 or 4) uint8 array, or matplotlib.figure.Figure
+    path : str or Path
+        Must end in ``.png``.
+
+    Returns
+    -------
+    path : Path
+    """
+    from matplotlib.figure import Figure
+    from PIL import Image
+
+    path = Path(path)
+    if path.suffix.lower() != ".png":
+        raise ValueError(f"path must end in .png, got {str(path)!r}")
+    if path.is_dir():
+        raise ValueError(f"path {str(path)!r} is a folder")
+    if isinstance(image_or_figure, Figure):
+        write = lambda f: image_or_figure.savefig(f, format="png", dpi=100)  # noqa: E731
+    else:
+        img = np.asarray(image_or_figure)
+        if img.ndim != 3 or img.shape[2] not in (3, 4):
+            raise ValueError(f"image must have shape (H, W, 3) or (H, W, 4), got {img.shape}")
+        if img.dtype != np.uint8:
+            if not np.issubdtype(img.dtype, np.floating) or img.min() < 0 or img.max() > 1:
+                raise ValueError(f"image must be uint8, or floats in [0, 1]; got {img.dtype}")
+            img = _rgb255(img)
+        write = lambda f: Image.fromarray(img).save(f, format="PNG")  # noqa: E731
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ValueError(f"cannot create folder {str(path.parent)!r}: {err}") from None
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png.tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+        umask = os.umask(0o022)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600 files; use the usual mode
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
