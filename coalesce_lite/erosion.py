@@ -1,6 +1,6 @@
 """Erosion: cut every part back by ``tau`` from the segmentation boundary.
 
-COALESCE (paper section 3.1) removes the neighbourhood of every joint before
+COALESCE (paper Sec. 3) removes the neighbourhood of every joint before
 it learns to synthesise joints: parts taken from different objects rarely fit
 at their seams (a round leg under a square seat hole, arms outside the seat),
 and erosion turns all those different seams into the same, predictable gap.
@@ -40,6 +40,8 @@ __all__ = ["PartPoints", "erode", "erode_points", "boundary_loops", "MIN_POINTS"
 MIN_POINTS = 32
 #: ... and a kept bounding box whose mean extent exceeds this fraction of the diagonal.
 MIN_EXTENT = 0.01
+#: Finest refinement allowed near the cut (the face count grows like 1 / edge_length).
+MIN_EDGE_LENGTH = 0.001
 
 
 def _diagonal(mesh: trimesh.Trimesh) -> float:
@@ -396,7 +398,10 @@ def erode(mesh, face_labels, part_names, tau: float = 0.05, *, edge_length: floa
     tau : float
         Erosion radius, a fraction of the bbox diagonal, in (0, 0.5).
     edge_length : float
-        Target edge length near the cut, a fraction of the bbox diagonal.
+        Longest edge of the faces that cross the cut, a fraction of the bbox
+        diagonal, in [``MIN_EDGE_LENGTH``, ``tau``].  Between two cut vertices
+        the cut deviates from the true isoline by about ``edge_length**2 / (8 R)``
+        (``R`` its radius of curvature).
     refine : bool
         ``False`` gives the naive erosion instead: no refinement, no cut, every
         face with a vertex closer than ``tau`` removed whole (for comparison).
@@ -425,8 +430,9 @@ def erode(mesh, face_labels, part_names, tau: float = 0.05, *, edge_length: floa
         edge_length = float(edge_length)
     except (TypeError, ValueError):
         raise ValueError(f"edge_length must be a number, got {edge_length!r}") from None
-    if not (np.isfinite(edge_length) and 0 < edge_length <= tau):
-        raise ValueError(f"edge_length must lie in (0, tau={tau}], got {edge_length!r}")
+    if not (np.isfinite(edge_length) and MIN_EDGE_LENGTH <= edge_length <= tau):
+        raise ValueError(f"edge_length must lie in [{MIN_EDGE_LENGTH}, tau={tau}] (a fraction of the "
+                         f"bbox diagonal), got {edge_length!r}")
     diag = _diagonal(mesh)
     t, h = tau * diag, edge_length * diag
 

@@ -2,7 +2,7 @@
 
 The segmentation boundary of a part-labelled mesh is the set of mesh edges
 whose two faces carry different part labels (a polyline network where, for
-example, a chair leg meets the seat).  Erosion (paper section 3.1) removes
+example, a chair leg meets the seat).  Erosion (paper Sec. 3) removes
 everything closer than ``tau`` to it, so this module provides three things:
 
 * :func:`sample_surface` - area-weighted, seeded surface samples with face

@@ -320,5 +320,7 @@ def test_bad_meshes_and_labels():
         erode_points(s.mesh, s.face_labels, s.part_names, n_points=100, n_local=200)
     with pytest.raises(ValueError, match="edge_length"):
         erode(s.mesh, s.face_labels, s.part_names, edge_length=0.2)
+    with pytest.raises(ValueError, match="edge_length"):
+        erode(s.mesh, s.face_labels, s.part_names, edge_length=1e-6)
     with pytest.raises(ValueError, match="empty"):
         boundary_loops(trimesh.Trimesh(np.zeros((0, 3)), np.zeros((0, 3), int)))

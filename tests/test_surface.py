@@ -57,7 +57,7 @@ def test_samples_are_area_weighted(chair):
     area = np.bincount(labels, weights=m.area_faces, minlength=4) / m.area
     frac = np.bincount(s.labels, minlength=4) / len(s.labels)
     # stratified sampling: per-label fractions match the area fractions closely
-    # (measured max error 4e-5 over parts; a plain multinomial would give ~3e-3)
+    # (measured max error 3.4e-5 over parts; a plain multinomial would give ~3e-3)
     assert np.abs(frac - area).max() < 2e-3
 
 
