@@ -17,6 +17,7 @@ dependencies:
   - networkx>=3.0
   - scikit-image>=0.22
   - matplotlib>=3.8
+  - pillow>=10
   - pyvista>=0.43
   - vtk>=9.3
   - tqdm>=4.66

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 import trimesh
+from data_gen.generate import check_seed
 
 __all__ = ["check_mesh", "check_labels", "check_tau", "check_seed", "check_points"]
 
@@ -45,15 +46,6 @@ def check_tau(tau) -> float:
     if not np.isfinite(t) or t <= 0 or t >= 0.5:
         raise ValueError(f"tau must lie in (0, 0.5) (a fraction of the bbox diagonal), got {tau!r}")
     return t
-
-
-def check_seed(seed) -> int:
-    """An integer seed (bool and float are refused)."""
-    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
-        raise ValueError(f"seed must be an integer, got {seed!r} ({type(seed).__name__})")
-    if seed < 0:
-        raise ValueError(f"seed must be non-negative, got {seed}")
-    return int(seed)
 
 
 def check_points(points, name: str = "points") -> np.ndarray:

@@ -27,13 +27,13 @@ from pathlib import Path
 
 import numpy as np
 
+from data_gen.io import atomic_write
+
 from ._checks import check_seed, check_tau
 
 __all__ = ["run_demo", "STAGES"]
 
 GALLERY_PANEL = (320, 320)  # pixels per gallery panel
-_UMASK = os.umask(0o022)
-os.umask(_UMASK)
 
 
 @dataclass
@@ -52,17 +52,7 @@ class DemoShape:
 # ----------------------------------------------------------------------------- writing
 
 def _write_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600 files; use the usual mode
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write(path, lambda f: f.write(data))
 
 
 def _coloured_ply(mesh, colors_rgb, labels=None) -> bytes:

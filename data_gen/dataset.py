@@ -79,6 +79,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .io import atomic_write
+
 __all__ = ["Dataset", "build_dataset", "load_dataset", "config_hash", "split_of",
            "FORMAT_VERSION"]
 
@@ -165,23 +167,6 @@ def _prepare_folder(out) -> Path:
 
 # --------------------------------------------------------------------------- writing
 
-def _atomic_write(path: Path, write) -> None:
-    """Call ``write(fileobj)`` on ``path.tmp``, then move it onto ``path``."""
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        with open(tmp, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:  # KeyboardInterrupt included: never leave a partial file
-        try:
-            os.remove(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-
-
 def _write_manifest(folder: Path, manifest: dict) -> None:
     # One top-level key per line, one shape per line: readable, and diffs stay small.
     def value(key, v):
@@ -190,7 +175,7 @@ def _write_manifest(folder: Path, manifest: dict) -> None:
         return json.dumps(v, sort_keys=True)
     body = ",\n".join(f" {json.dumps(k)}: {value(k, v)}" for k, v in manifest.items())
     text = "{\n" + body + "\n}\n"
-    _atomic_write(folder / MANIFEST, lambda f: f.write(text.encode("utf-8")))
+    atomic_write(folder / MANIFEST, lambda f: f.write(text.encode("utf-8")))
 
 
 def _shape_arrays(shape, i: int, chash: str, extras) -> dict:
@@ -324,7 +309,7 @@ def build_dataset(category, count, out, *, seed=0, extras=None, extras_config=No
                 except ValueError as err:
                     raise ValueError(f"shape {i} ({category}, seed {seed + i}) failed: {err}") from err
                 arrays = _shape_arrays(shape, i, chash, extras)
-                _atomic_write(path, lambda f: np.savez(f, **arrays))
+                atomic_write(path, lambda f: np.savez(f, **arrays))
                 style = dict(shape.style)
             records.append({"file": path.name, "seed": seed + i, "split": split_of(seed + i),
                             "style": style})

@@ -19,8 +19,8 @@ PART_NAMES = {"chair": ("back", "seat", "leg", "arm"), "mug": ("body", "handle")
 _BUILDERS = {"chair": chair_parts, "mug": mug_parts}
 
 
-def _check_seed(seed) -> int:
-    # data_gen stands alone (coalesce_lite depends on it, not the reverse), hence its own check.
+def check_seed(seed) -> int:
+    """An integer seed >= 0 (bool and float are refused). coalesce_lite reuses this check."""
     if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
         raise ValueError(f"seed must be an integer, got {seed!r} ({type(seed).__name__})")
     if seed < 0:
@@ -57,6 +57,6 @@ def generate(category: str, seed: int) -> LabeledShape:
     """
     if not isinstance(category, str) or category not in _BUILDERS:
         raise ValueError(f"unknown category {category!r}: expected one of {CATEGORIES}")
-    seed = _check_seed(seed)
+    seed = check_seed(seed)
     parts, style, params = _BUILDERS[category](np.random.default_rng(seed))
     return build_shape(category, PART_NAMES[category], parts, seed=seed, style=style, params=params)
