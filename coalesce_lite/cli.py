@@ -2,6 +2,7 @@
 
     coalesce-lite demo [--out DIR]
     coalesce-lite data build --category chair --count N --out DIR
+    coalesce-lite train alignment|joints --category chair --data DIR [--epochs ...] [--out PATH]
 """
 from __future__ import annotations
 
@@ -35,7 +36,82 @@ def _parser() -> argparse.ArgumentParser:
                        help="store only the labelled meshes, no points or samples")
     build.add_argument("--overwrite", action="store_true",
                        help="rebuild a folder that holds a dataset of another configuration")
+
+    train = sub.add_parser("train", help="train the alignment or the joint synthesis network",
+                           description="Train a network on a dataset built by 'coalesce-lite data "
+                                       "build'; a checkpoint is saved after every epoch and the "
+                                       "losses go to a CSV next to it.")
+    train.add_argument("kind", choices=["alignment", "joints"])
+    train.add_argument("--category", required=True, choices=["chair", "mug"])
+    train.add_argument("--data", required=True, help="training dataset folder")
+    train.add_argument("--config", default="lite", choices=["lite", "paper"],
+                       help="network sizes (default: %(default)s)")
+    train.add_argument("--epochs", type=int, nargs="+", default=None, metavar="N",
+                       help="alignment: one count (default 20); joints: three counts, the "
+                            "pretrain, mse and full stages (default 4 4 4)")
+    train.add_argument("--batch-size", type=int, default=None,
+                       help="(default: 8 for alignment, 1 for joints, as in the paper)")
+    train.add_argument("--out", default=None,
+                       help="checkpoint file (default: KIND_CATEGORY_CONFIG.pt, or the --resume file)")
+    train.add_argument("--resume", default=None, metavar="PATH",
+                       help="continue from this checkpoint")
+    train.add_argument("--seed", type=int, default=0, help="(default: %(default)s)")
+    train.add_argument("--device", default="cpu", help="torch device (default: %(default)s)")
+    train.add_argument("--threads", type=int, default=1,
+                       help="torch CPU threads (default: %(default)s; on a shared 2-core machine "
+                            "two threads were measured 2-30x slower than one)")
     return p
+
+
+def _train(args) -> int:
+    from pathlib import Path
+    from . import train
+    from .training_data import open_training_dataset
+    dataset = open_training_dataset(args.data)
+    if dataset.category != args.category:
+        raise ValueError(f"--category is {args.category}, but the dataset in {args.data} holds "
+                         f"{dataset.category}s")
+    out = Path(args.out if args.out is not None else
+               args.resume if args.resume is not None else
+               f"{args.kind}_{args.category}_{args.config}.pt")
+    if out.exists() and (args.resume is None or Path(args.resume).resolve() != out.resolve()):
+        raise ValueError(f"{out} exists: add --resume {out} to continue it, or choose another --out")
+    if args.threads < 1:
+        raise ValueError(f"--threads must be at least 1, got {args.threads}")
+    batch_size = args.batch_size if args.batch_size is not None else (
+        8 if args.kind == "alignment" else 1)
+    common = dict(config=args.config, batch_size=batch_size, seed=args.seed,
+                  device=args.device, out=out, resume=args.resume)
+    import torch
+    threads = torch.get_num_threads()
+    torch.set_num_threads(args.threads)
+    try:
+        if args.kind == "alignment":
+            if args.epochs is not None and len(args.epochs) != 1:
+                raise ValueError(f"--epochs takes one count for alignment, got {args.epochs}")
+            epochs = args.epochs[0] if args.epochs else train.DEFAULT_ALIGNMENT_EPOCHS
+            run = train.train_alignment(dataset, epochs=epochs, **common)
+        else:
+            if args.epochs is not None and len(args.epochs) != 3:
+                raise ValueError(f"--epochs takes three counts for joints (pretrain mse full), "
+                                 f"got {args.epochs}")
+            epochs = tuple(args.epochs) if args.epochs else train.DEFAULT_JOINT_EPOCHS
+            run = train.train_joints(dataset, epochs=epochs, **common)
+    except KeyboardInterrupt:
+        if out.exists():
+            print(f"coalesce-lite: interrupted; {out} holds the last finished epoch: add "
+                  f"--resume {out} to continue", file=sys.stderr)
+        else:
+            print("coalesce-lite: interrupted before the first epoch ended; nothing was saved",
+                  file=sys.stderr)
+        return 130
+    finally:
+        torch.set_num_threads(threads)
+    last = run.history[-1] if run.history else None
+    loss = f", last train loss {last['train_loss']:.4g}" if last else ""
+    print(f"{args.kind} {args.category} ({args.config}): {len(run.history)} epochs{loss}; "
+          f"checkpoint {out}, losses {out.with_suffix('.csv')}")
+    return 0
 
 
 def main(argv=None) -> int:
@@ -52,6 +128,8 @@ def main(argv=None) -> int:
                                         overwrite=args.overwrite)
             print(f"{len(ds)} {args.category} shapes in {args.out} "
                   f"({len(ds.train)} train, {len(ds.test)} test; configuration {ds.config_hash})")
+        elif args.command == "train":
+            return _train(args)
     except ValueError as err:
         print(f"coalesce-lite: error: {err}", file=sys.stderr)
         return 2

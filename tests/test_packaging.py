@@ -54,7 +54,8 @@ def test_conda_installs_local_packages_through_pip():
     assert pip_section is not None, "environment.yml needs a pip: section"
     assert any(re.fullmatch(r"-e\s+\.(\[dev\])?", p) for p in pip_section), pip_section
     data = tomllib.loads((ROOT / "pyproject.toml").read_text())
-    assert set(data["tool"]["setuptools"]["packages"]) >= {"coalesce_lite", "data_gen"}
+    include = data["tool"]["setuptools"]["packages"]["find"]["include"]
+    assert {"coalesce_lite*", "data_gen*"} <= set(include), include
 
 
 def test_drift_is_detected(tmp_path, monkeypatch):

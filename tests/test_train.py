@@ -1,0 +1,280 @@
+"""Training data, training loops, resume and the `coalesce-lite train` command (tiny datasets)."""
+import csv
+import json
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+from coalesce_lite import losses
+from coalesce_lite.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from coalesce_lite.cli import main
+from coalesce_lite.data import build_training_dataset
+from coalesce_lite.surface import boundary_distance, segmentation_boundary
+from coalesce_lite.train import (pretrain_lr, query_count, reconstruction_loss, train_alignment,
+                                 train_joints)
+from coalesce_lite.training_data import AlignmentData, JointData
+
+
+@pytest.fixture(autouse=True)
+def _threads():
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)   # a shared 2-core machine: one thread is faster and steadier
+    torch.manual_seed(0)
+    yield
+    torch.set_num_threads(old)
+
+
+@pytest.fixture(scope="module")
+def mugs(tmp_path_factory):
+    # seeds 0-4: shapes 0-3 train, shape 4 test
+    return build_training_dataset("mug", 5, tmp_path_factory.mktemp("mugs"), n_samples=2048,
+                                  resolution=64, progress=False)
+
+
+@pytest.fixture(scope="module")
+def chairs(tmp_path_factory):
+    return build_training_dataset("chair", 5, tmp_path_factory.mktemp("chairs"), n_samples=2048,
+                                  resolution=64, progress=False)
+
+
+def _losses(history, keys=("train_loss", "test_loss")):
+    return [[row[k] for k in keys] for row in history]
+
+
+# --------------------------------------------------------------------------- data
+
+def test_alignment_items_place_back_exactly(chairs):
+    data = AlignmentData(chairs, "train")
+    for k in range(len(data)):
+        item = data[k]
+        present = item["present"]
+        placed = item["points"] * item["scale"][:, None, None] + item["translation"][:, None]
+        # float32 normalisation round trip: measured 3e-8, bound 1e-6
+        assert torch.allclose(placed[present], item["target_points"][present], atol=1e-6)
+        pts = item["points"][present]
+        assert torch.allclose(pts.mean(1), torch.zeros(3), atol=1e-6)
+        diag = torch.linalg.vector_norm(pts.amax(1) - pts.amin(1), dim=-1)
+        assert torch.allclose(diag, torch.ones_like(diag), atol=1e-5)
+        assert (item["points"][~present] == 0).all() and (item["scale"][~present] == 1).all()
+    absent = [k for k in range(len(data)) if not data[k]["present"].all()]
+    assert absent, "the fixture should hold a chair without arms"
+
+
+def test_bar_chairs_repeated_in_train_only(chairs):
+    bars = [i for i in chairs.train_indices if chairs.styles[i]["back"] == "bars"]
+    assert bars, "the fixture should hold a bar-back chair"
+    train = AlignmentData(chairs, "train")
+    assert len(train) == len(chairs.train) + 3 * len(bars)
+    assert all(train.items.count(i) == 4 for i in bars)
+    assert len(JointData(chairs, "train")) == len(train)
+    assert len(AlignmentData(chairs, "test")) == len(chairs.test)
+    assert len(AlignmentData(chairs, "train", repeat_bars=1)) == len(chairs.train)
+
+
+def test_joint_queries_redrawn_per_epoch(mugs):
+    data = JointData(mugs, "train", n_queries=512, seed=3)
+    stored = mugs.load(data.items[0])["sample_points"]
+    first = data[0]["sample_points"]
+    assert first.shape == (512, 3)
+    rows = {tuple(p) for p in stored.tolist()}
+    assert all(tuple(p) in rows for p in first.tolist())           # a subset of the stored ones
+    assert torch.equal(data[0]["sample_points"], first)            # same epoch: same subset
+    data.set_epoch(1)
+    assert not torch.equal(data[0]["sample_points"], first)        # next epoch: another one
+    data.set_queries(None)
+    assert data[0]["sample_points"].shape == (2048, 3)
+    with pytest.raises(ValueError, match="exceeds the 2048 occupancy samples"):
+        data.set_queries(4096)
+
+
+def test_joint_targets_are_the_uneroded_parts(chairs):
+    data = JointData(chairs, "train", targets=True)
+    item = data[0]
+    assert "target_points" in item and "target_points" not in JointData(chairs)[0]
+    d = chairs.load(data.items[0])
+    segments = segmentation_boundary(_mesh(d), d["face_labels"])
+    tau = chairs.config["extras_config"]["tau"]
+    for i in np.flatnonzero(item["present"].numpy()):
+        eroded = boundary_distance(item["part_points"][i].numpy(), segments)
+        whole = boundary_distance(item["target_points"][i].numpy(), segments)
+        # eroded points keep tau (0.05) from every seam; the whole part reaches them
+        assert eroded.min() >= tau - 1e-6
+        assert whole.min() < 0.2 * tau
+    assert torch.equal(data[0]["target_points"], item["target_points"])    # cached, same
+
+
+def _mesh(d):
+    import trimesh
+    return trimesh.Trimesh(d["vertices"], d["faces"], process=False)
+
+
+def test_bad_datasets(tmp_path, mugs):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(ValueError, match="empty"):
+        AlignmentData(empty)
+    with pytest.raises(ValueError, match="does not exist"):
+        JointData(tmp_path / "missing")
+    half = tmp_path / "half"
+    shutil.copytree(mugs.folder, half)
+    manifest = json.loads((half / "manifest.json").read_text())
+    manifest["complete"] = False
+    (half / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(ValueError, match="incomplete"):
+        AlignmentData(half)
+    shapes = build_training_dataset("mug", 1, tmp_path / "shapes", shapes_only=True, progress=False)
+    with pytest.raises(ValueError, match="holds shapes only"):
+        train_alignment(shapes, epochs=1, progress=False)
+    one = build_training_dataset("mug", 1, tmp_path / "one", n_samples=256, resolution=32,
+                                 progress=False)
+    with pytest.raises(ValueError, match="test split .* is empty"):
+        AlignmentData(one, "test")
+    with pytest.raises(ValueError, match="split must be"):
+        AlignmentData(mugs, "validation")
+
+
+# --------------------------------------------------------------------------- losses, schedules
+
+def test_schedules_follow_the_paper():
+    assert [pretrain_lr(e, 100) for e in (0, 19, 20, 39, 40, 60, 80, 99)] == \
+        [1e-3, 1e-3, 5e-4, 5e-4, 2.5e-4, 1.25e-4, 1.25e-4, 1.25e-4]
+    assert [query_count(e, 80, 16384) for e in (0, 19, 20, 40, 60, 79)] == \
+        [2048, 2048, 4096, 8192, 16384, 16384]
+    assert [query_count(e, 4, 16384) for e in range(4)] == [2048, 4096, 8192, 16384]
+    assert query_count(3, 4, 2048) == 2048
+
+
+def test_reconstruction_loss_is_chamfer():
+    g = torch.Generator().manual_seed(0)
+    a = (torch.rand(3, 300, 3, generator=g)).requires_grad_()
+    b = torch.rand(3, 200, 3, generator=g)
+    fast, slow = reconstruction_loss(a, b), losses.chamfer(a, b)
+    ga, = torch.autograd.grad(fast, a)
+    gb, = torch.autograd.grad(slow, a)
+    # measured differences 0 and 1e-9 (float rounding); bounds 1e-6 relative
+    assert abs(fast.item() - slow.item()) <= 1e-6 * slow.item()
+    assert torch.allclose(ga, gb, rtol=1e-4, atol=1e-8)
+
+
+# --------------------------------------------------------------------------- training
+
+def test_alignment_deterministic_and_resumes_exactly(tmp_path, mugs):
+    kw = dict(epochs=2, batch_size=2, seed=1, progress=False)
+    ref = train_alignment(mugs, out=tmp_path / "ref.pt", **kw)
+    assert [r["epoch"] for r in ref.history] == [1, 2]
+    assert all(0 < r["train_loss"] < 1 and 0 < r["test_loss"] < 1 for r in ref.history)
+    part = train_alignment(mugs, out=tmp_path / "run.pt", **dict(kw, epochs=1))
+    assert _losses(part.history) == _losses(ref.history[:1])       # two runs: same losses
+    done = train_alignment(mugs, out=tmp_path / "run.pt", resume=tmp_path / "run.pt", **kw)
+    assert _losses(done.history) == _losses(ref.history)           # resumed: same as uninterrupted
+    for p, q in zip(ref.model.parameters(), done.model.parameters()):
+        assert torch.equal(p, q)
+    with open(tmp_path / "run.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [float(r["train_loss"]) for r in rows] == [r["train_loss"] for r in ref.history]
+    model, meta = load_checkpoint(tmp_path / "run.pt", kind="alignment", category="mug")
+    assert meta["epoch"] == 2 and meta["data_config_hash"] == mugs.config_hash
+    assert meta["settings"]["seed"] == 1 and meta["settings"]["loss"] == "point-to-point L2"
+    with pytest.raises(CheckpointError, match="seed = 1, this run asks for 2"):
+        train_alignment(mugs, resume=tmp_path / "run.pt", **dict(kw, seed=2))
+    with pytest.raises(CheckpointError, match="already run 2 epochs"):
+        train_alignment(mugs, resume=tmp_path / "run.pt", **dict(kw, epochs=1))
+    with pytest.raises(CheckpointError, match="kind 'alignment', expected 'joints'"):
+        train_joints(mugs, epochs=(0, 1, 0), resume=tmp_path / "run.pt", progress=False)
+    bare = save_checkpoint(tmp_path / "bare.pt", model, metadata={
+        k: meta[k] for k in ("kind", "category", "part_names", "config", "data_config_hash")})
+    with pytest.raises(CheckpointError, match="no training state"):
+        train_alignment(mugs, resume=bare, **kw)
+    other = build_training_dataset("mug", 1, tmp_path / "other", n_samples=256, resolution=32,
+                                   progress=False)
+    with pytest.raises(CheckpointError, match=f"hash '{mugs.config_hash}', this dataset has"):
+        train_alignment(other, resume=tmp_path / "run.pt", **kw)
+
+
+def test_joints_three_stages_deterministic_and_resume(tmp_path, mugs, chairs):
+    kw = dict(batch_size=2, seed=0, progress=False)
+    ref = train_joints(mugs, epochs=(1, 1, 2), out=tmp_path / "ref.pt", **kw)
+    assert [r["stage"] for r in ref.history] == ["pretrain", "mse", "full", "full"]
+    assert [r["lr"] for r in ref.history] == [1e-3, 1e-4, 1e-4, 1e-4]
+    first, mse, full = ref.history[0], ref.history[1], ref.history[2]
+    assert first["train_mse"] is None and first["n_queries"] is None
+    assert mse["train_match"] is None and mse["train_loss"] == mse["train_mse"]
+    # L_joint = L_mse + 0.2 L_match (per-batch sums: float rounding only)
+    assert abs(full["train_loss"] - full["train_mse"] - 0.2 * full["train_match"]) < 1e-6
+    # an untrained sigmoid decoder says ~0.5 everywhere: mse near 0.25 (measured 0.24)
+    assert 0.1 < mse["train_mse"] < 0.4
+    keys = ("train_loss", "train_mse", "train_match", "test_loss")
+    part = train_joints(mugs, epochs=(1, 1, 1), out=tmp_path / "run.pt", **kw)
+    assert _losses(part.history, keys) == _losses(ref.history[:3], keys)
+    done = train_joints(mugs, epochs=(1, 1, 2), out=tmp_path / "run.pt",
+                        resume=tmp_path / "run.pt", **kw)
+    assert _losses(done.history, keys) == _losses(ref.history, keys)
+    for p, q in zip(ref.model.parameters(), done.model.parameters()):
+        assert torch.equal(p, q)
+    with pytest.raises(CheckpointError, match="cannot continue with epochs"):
+        train_joints(mugs, epochs=(2, 1, 2), resume=tmp_path / "run.pt", **kw)
+    with pytest.raises(CheckpointError, match="category 'mug', expected 'chair'"):
+        train_joints(chairs, epochs=(1, 1, 2), resume=tmp_path / "ref.pt", **kw)
+
+
+def test_pretraining_learns(mugs):
+    run = train_joints(mugs, epochs=(4, 0, 0), batch_size=2, progress=False)
+    first, last = run.history[0]["train_loss"], run.history[-1]["train_loss"]
+    # measured on these mugs: 0.046 -> 0.021 (ratio 0.47); asserted: ratio below 0.7
+    assert last < 0.7 * first
+    assert [r["lr"] for r in run.history] == [1e-3, 5e-4, 2.5e-4, 1.25e-4]
+    assert run.checkpoint is None and len(run.point_decoder) == 2
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(config="huge"), "config must be one of"),
+    (dict(epochs=0), "epochs must be an integer >= 1"),
+    (dict(batch_size=0), "batch_size must be"),
+    (dict(lr=-1.0), "lr must be a positive number"),
+    (dict(seed=-3), "seed"),
+    (dict(device="toaster"), "device must be a torch device"),
+])
+def test_bad_alignment_arguments(mugs, kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        train_alignment(mugs, progress=False, **kwargs)
+
+
+@pytest.mark.parametrize("epochs, message", [
+    ((1, 1), "triple"), ((0, 0, 0), "all zero"), ((1, -1, 1), r"epochs\[1\] \(mse\)"), (3, "triple"),
+])
+def test_bad_joint_epochs(mugs, epochs, message):
+    with pytest.raises(ValueError, match=message):
+        train_joints(mugs, epochs=epochs, progress=False)
+
+
+def test_out_must_be_a_file(tmp_path, mugs):
+    with pytest.raises(ValueError, match="is a folder"):
+        train_alignment(mugs, epochs=1, out=tmp_path, progress=False)
+
+
+# --------------------------------------------------------------------------- CLI
+
+def test_cli_train(tmp_path, mugs, capsys):
+    out = tmp_path / "cli" / "mug.pt"
+    base = ["train", "alignment", "--category", "mug", "--data", str(mugs.folder),
+            "--batch-size", "4", "--out", str(out)]
+    assert main(base + ["--epochs", "1"]) == 0
+    assert "1 epochs" in capsys.readouterr().out
+    assert load_checkpoint(out, kind="alignment")[1]["epoch"] == 1
+    assert main(base + ["--epochs", "1"]) == 2                    # would overwrite: refused
+    assert "--resume" in capsys.readouterr().err
+    assert main(base + ["--epochs", "2", "--resume", str(out)]) == 0
+    assert load_checkpoint(out)[1]["epoch"] == 2
+    assert out.with_suffix(".csv").read_text().count("\n") == 3   # header + 2 epochs
+    assert main(["train", "alignment", "--category", "chair", "--data", str(mugs.folder)]) == 2
+    assert "holds mugs" in capsys.readouterr().err
+    joints = ["train", "joints", "--category", "mug", "--data", str(mugs.folder),
+              "--out", str(tmp_path / "j.pt"), "--batch-size", "4"]
+    assert main(joints + ["--epochs", "1", "1"]) == 2
+    assert "three counts" in capsys.readouterr().err
+    assert main(joints + ["--epochs", "0", "1", "0"]) == 0
+    assert load_checkpoint(tmp_path / "j.pt", kind="joints")[1]["history"][0]["stage"] == "mse"
+    assert main(["train", "joints", "--category", "mug", "--data", str(tmp_path / "nowhere")]) == 2
+    assert "does not exist" in capsys.readouterr().err
