@@ -12,14 +12,6 @@ from coalesce_lite.nn.joint import JointSynthesisNet
 MUG = ["body", "handle"]
 
 
-@pytest.fixture(autouse=True)
-def _threads():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)   # a shared 2-core machine: one thread is faster and steadier
-    yield
-    torch.set_num_threads(old)
-
-
 def _meta(kind="alignment", category="mug", config="lite", **extra):
     return dict(kind=kind, category=category, part_names=list(MUG), config=config, **extra)
 

@@ -19,16 +19,6 @@ from coalesce_lite import losses
 from coalesce_lite.losses import ALPHA, chamfer, emd, match_loss, match_queries, mse_loss
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """One torch thread: on this shared 2-core machine two threads were as fast at best and up to
-    50x slower when the other core was busy (OpenMP threads waiting for each other)."""
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
-
-
 def cloud(rng, *shape):
     return torch.as_tensor(rng.random(shape), dtype=torch.float32)
 

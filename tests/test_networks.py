@@ -1,13 +1,14 @@
 """The joint synthesis network, the IM-NET decoder and the alignment network.
 
 Measured values behind the thresholds (lite config, one torch thread):
-* decode vs decode_plain: max difference 1.1e-7 (lite and paper widths, float32); allowed 1e-5.
+* decode vs decode_plain: max difference 1.2e-7 (lite and paper widths, float32); allowed 1e-5.
 * joint overfit (codes of 2 mugs, synthetic occupancy at 512 queries, 300 Adam steps on the
-  decoder, lr 1e-3): L_mse 0.0489 -> 0.0009, 54x (55x and 58x with weight seeds 1 and 2), and
-  27x below the 0.0244 that a decoder ignoring the code can reach; asserted 10x and 4x.
-* alignment overfit (2 chairs, 128 points per part, 60 steps): placement error 0.051 -> 0.0015
-  (34x; 35x and 34x with weight seeds 1 and 2); asserted 10x.
-* an untrained AlignmentNet predicts its init_scale to 0.2 % (asserted 10 %).
+  decoder, lr 1e-3): L_mse 0.230 -> 0.0028 (mean of the last 20 steps), 81x, and 8.6x below
+  the 0.0244 that a decoder ignoring the code can reach; with weight seeds 1-4: 16x to 66x and
+  1.8x to 7.2x below. Asserted: 10x, and below the code-blind value.
+* alignment overfit (2 chairs, 128 points per part, 60 steps): placement error 0.052 -> 1.0e-4
+  (540x; 650x and 270x with weight seeds 1 and 2); asserted 10x.
+* an untrained AlignmentNet predicts its init_scale to 0.9 % (asserted 10 %).
 """
 import itertools
 
@@ -16,36 +17,13 @@ import pytest
 import torch
 
 import data_gen
-from coalesce_lite.data import build_training_dataset
 from coalesce_lite.losses import ALPHA, match_loss, match_queries, mse_loss
 from coalesce_lite.nn.alignment import AlignmentNet, normalize_parts
 from coalesce_lite.nn.joint import CONFIGS, IMNetDecoder, JointSynthesisNet, PointDecoder
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """One torch thread: on this shared 2-core machine two threads were as fast at best and up to
-    50x slower when the other core was busy (OpenMP threads waiting for each other)."""
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
-
-
 def stack(ds, key, n=2):
     return torch.as_tensor(np.stack([ds.load(i)[key] for i in range(n)]))
-
-
-@pytest.fixture(scope="module")
-def mugs(tmp_path_factory):
-    return build_training_dataset("mug", 3, tmp_path_factory.mktemp("mugs"), n_samples=2048,
-                                  resolution=64, progress=False)
-
-
-@pytest.fixture(scope="module")
-def chairs(tmp_path_factory):
-    return build_training_dataset("chair", 3, tmp_path_factory.mktemp("chairs"), n_samples=2048,
-                                  resolution=64, progress=False)
 
 
 @pytest.fixture(scope="module")

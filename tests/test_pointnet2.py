@@ -9,8 +9,6 @@ from coalesce_lite.nn.pointnet2 import (
     ENCODER_SPECS, PointNet2Encoder, SASpec, SetAbstraction, ball_query, farthest_point_sample,
     group_points, make_encoder)
 
-torch.set_num_threads(1)
-
 
 def cloud(b, n, seed=0, dtype=torch.float32):
     g = torch.Generator().manual_seed(seed)

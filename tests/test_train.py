@@ -17,28 +17,6 @@ from coalesce_lite.train import (pretrain_lr, query_count, reconstruction_loss, 
 from coalesce_lite.training_data import AlignmentData, JointData
 
 
-@pytest.fixture(autouse=True)
-def _threads():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)   # a shared 2-core machine: one thread is faster and steadier
-    torch.manual_seed(0)
-    yield
-    torch.set_num_threads(old)
-
-
-@pytest.fixture(scope="module")
-def mugs(tmp_path_factory):
-    # seeds 0-4: shapes 0-3 train, shape 4 test
-    return build_training_dataset("mug", 5, tmp_path_factory.mktemp("mugs"), n_samples=2048,
-                                  resolution=64, progress=False)
-
-
-@pytest.fixture(scope="module")
-def chairs(tmp_path_factory):
-    return build_training_dataset("chair", 5, tmp_path_factory.mktemp("chairs"), n_samples=2048,
-                                  resolution=64, progress=False)
-
-
 def _losses(history, keys=("train_loss", "test_loss")):
     return [[row[k] for k in keys] for row in history]
 
