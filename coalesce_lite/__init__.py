@@ -7,6 +7,12 @@ erosion   : point erosion (network inputs) and mesh erosion with boundary loops
 occupancy : exact inside/outside tests for watertight meshes
 sampling  : joint-focused occupancy samples (paper section 3.2)
 viz       : headless renders and figures (imported on demand: ``coalesce_lite.viz``)
+
+Learning (imported on demand, they load torch)
+---------------------------------------------
+nn        : PointNet++ encoders, the alignment and joint synthesis networks
+losses    : L_mse, L_match, EMD, Chamfer
+train     : the training loops (``coalesce-lite train``); checkpoint: saving/loading
 """
 from .surface import SurfaceSamples, sample_surface, segmentation_boundary, boundary_distance
 from .erosion import PartPoints, erode, erode_points, boundary_loops

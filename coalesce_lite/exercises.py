@@ -3,7 +3,10 @@
 Every exercise in the course follows one pattern::
 
     answer = None          # the student's cell: replace None with your answer
-    check_exercise("2.1 boundary length", answer, checker)
+    passed = check_exercise("2.1 boundary length", answer, checker)
+
+Assign the result (``passed = ...``): under nbval a trailing ``;`` does not
+hide a cell's value, so a bare call would store ``True``/``False`` as output.
 
 ``checker(answer)`` raises ``AssertionError`` with a helpful message when the
 answer is wrong.  The check prints one line ("not attempted yet", "correct" or
