@@ -24,6 +24,8 @@ key                    meaning
 ``settings``           training arguments (epochs, seed, batch size, ...)
 ``history``            list of per-epoch loss rows (the CSV, as dicts)
 ``resume``             optimizer state and other modules' weights for resuming
+``frame``              joints: the network's frame, filled in from the model
+                       (``"object"`` is assumed where it is missing)
 =====================  =========================================================
 
 Only ``kind``, ``category``, ``part_names`` and ``config`` are required.
@@ -140,6 +142,8 @@ def save_checkpoint(path, model, *, metadata) -> Path:
     if not isinstance(model, torch.nn.Module):
         raise ValueError(f"model must be a torch.nn.Module, got {type(model).__name__}")
     metadata = dict(_check_metadata(metadata))
+    if isinstance(getattr(model, "frame", None), str):       # joint networks: their coordinate frame
+        metadata.setdefault("frame", model.frame)
     if "library_version" not in metadata:
         import coalesce_lite
         metadata["library_version"] = coalesce_lite.__version__
@@ -195,14 +199,14 @@ def read_checkpoint(path, *, kind=None, category=None, config=None, device="cpu"
     return payload["state_dict"], metadata
 
 
-def make_model(kind: str, part_names, config: str = "lite"):
-    """A fresh network of ``kind`` (``"alignment"`` or ``"joints"``) for these parts."""
+def make_model(kind: str, part_names, config: str = "lite", frame: str = "joint"):
+    """A fresh network of ``kind`` (``"alignment"`` or ``"joints"``) for these parts (``frame``: joints only)."""
     if kind == "alignment":
         from .nn.alignment import AlignmentNet
         return AlignmentNet(list(part_names), config=config)
     if kind == "joints":
         from .nn.joint import JointSynthesisNet
-        return JointSynthesisNet(list(part_names), config=config)
+        return JointSynthesisNet(list(part_names), config=config, frame=frame)
     raise ValueError(f"kind must be one of {list(KINDS)}, got {kind!r}")
 
 
@@ -246,7 +250,8 @@ def load_checkpoint(path, *, kind=None, category=None, config=None, device="cpu"
         _check_metadata(metadata)
     except ValueError as err:
         raise CheckpointError(f"checkpoint {str(path)!r} has invalid metadata: {err}") from None
-    model = make_model(metadata["kind"], metadata["part_names"], metadata["config"])
+    model = make_model(metadata["kind"], metadata["part_names"], metadata["config"],
+                       frame=metadata.get("frame", "object"))
     try:
         model.load_state_dict(state)
     except RuntimeError as err:

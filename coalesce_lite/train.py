@@ -10,11 +10,33 @@
          halved after every fifth of the stage, down to 1.25e-4
          (paper: 100 epochs, halved every 20).
     ii.  ``mse`` - the IM-NET decoder alone (encoders frozen), L_mse,
-         lr 1e-4; coarse to fine: 2048 queries per shape, doubled after
-         every quarter of the stage, up to the samples stored (16384 in the
-         course datasets; the paper goes on to 32k, 80 epochs).
-    iii. ``full`` - encoders and decoder together, L_mse on all stored
-         queries + ALPHA (0.2) * L_match, lr 1e-4 (paper: 80 epochs).
+         lr 1e-3; coarse to fine: 512 queries per shape, doubled after every
+         quarter of the stage, up to ``queries`` (2048; paper: 80 epochs,
+         growing to 32k queries).
+    iii. ``full`` - encoders and decoder together, L_mse + ALPHA (0.2) *
+         L_match, lr 3e-4 and 1e-4 for the last quarter (paper: 80 epochs,
+         1e-4).
+
+Where this differs from the paper, and why (measured on 1600 training mugs,
+60 test mugs, 5 minutes of training from the same start; test L_mse, and IoU
+in the dilated joint volume):
+
+* Batches of 4 shapes with 2048 random queries each, redrawn every epoch,
+  instead of one shape with all its queries: on this CPU a step of 4 x 2048
+  costs about what one of 1 x 16384 does, and sees four shapes. With batch 1
+  and the paper's lr 1e-4 the mug decoder had plateaued at L_mse 0.19 (a
+  constant predictor scores 0.23) after 4 + 4 epochs of 240 mugs.
+* Stage-iii lr 3e-4 rather than 1e-4, chosen between 3e-4 and 1e-3 (1e-3
+  reached lower losses early but was noisy: 0.134 to 0.154 between
+  evaluations); the last quarter at 1e-4 settles it. 1e-4 throughout was
+  not tried in this set-up.
+* The joint frame of :class:`~coalesce_lite.nn.joint.JointSynthesisNet`
+  (origin at the joint centre): L_mse 0.148 against 0.165, IoU 0.72 against
+  0.61, both runs with 1600 mugs.
+* More shapes: with 240 training mugs the test L_mse stopped at 0.177 while
+  the training loss kept falling; with 1600 it went on down (0.165 after the
+  same 5 minutes). Procedural data is cheap, so the mug model trains on
+  2000 generated mugs.
 
 Both loops are seeded (the weights from ``torch.manual_seed(seed)``, each
 epoch's shuffling and query subsets from ``(seed, epoch)``; ``num_workers=0``;
@@ -28,31 +50,11 @@ the resumed run computes the same losses as an uninterrupted one (on the
 same device and thread count).
 
 Default epoch counts are sized for this course's 2-core CPU, not for the
-paper. Measured per epoch with ``torch.set_num_threads(1)``, lite networks,
-on a machine shared with other jobs (load about 3 on 2 cores; with 2 threads
-the same epochs ran 2 to 30 times slower, so use one thread on a shared
-machine):
-
-==========================  ====================  ======================
-epoch                       /work/data/chair      /work/data/mug
-                            (640 train + bar      (240 train, 60 test)
-                            copies = 907, 160
-                            test)
-==========================  ====================  ======================
-alignment (batch 8)         51 s                  7.6 s
-joints i, pretrain (b. 1)   about 4.2 min         34 s
-joints ii, mse (b. 1)       2.1 to 3.8 min        20 s to about 55 s
-                            (2k to 16k queries)
-joints iii, full (b. 1)     about 5.3 min         57 s
-==========================  ====================  ======================
-
-(chair joint figures extrapolated from 28 items of each stage, the rest
-measured on full epochs.) So the defaults, 20 alignment epochs and
-(4, 4, 4) joint epochs, take about 17 min and 50 min for the chairs, 2.5 min
-and 8 min for the mugs. The paper's (200; 100, 80, 80) would take days.
-Batch size 1 for the joints (the paper's) learns more per second than 8
-here: 8 is 1.5 to 2 times faster per epoch but, on 16 chairs, reached a
-3.9 times higher stage-i loss after 3 epochs (0.011 against 0.0028).
+paper. Use one torch thread on a shared machine (with two, epochs ran 2 to
+30 times slower when the other core was busy). The shipped networks, their
+commands and their measured times are listed in
+``coalesce_lite/pretrained/README.md``; ``benchmarks/training_times.py``
+prints the per-stage times from their logs.
 
 >>> from coalesce_lite.train import train_alignment
 >>> run = train_alignment("/work/data/mug", epochs=2, out="runs/mug_alignment.pt")  # doctest: +SKIP
@@ -80,15 +82,19 @@ from .training_data import N_TARGET, REPEAT_BARS, AlignmentData, JointData, open
 
 __all__ = ["train_alignment", "train_joints", "TrainResult", "alignment_loss",
            "reconstruction_loss", "mean_transform", "make_point_decoder", "pretrain_lr",
-           "query_count", "DEFAULT_ALIGNMENT_EPOCHS", "DEFAULT_JOINT_EPOCHS", "STAGES"]
+           "query_count", "full_lr", "DEFAULT_ALIGNMENT_EPOCHS", "DEFAULT_JOINT_EPOCHS", "STAGES"]
 
-#: Alignment epochs by default (paper: 200); about 17 min for 800 chairs (module docstring).
+#: Alignment epochs by default (paper: 200); 14.9 min for 800 chairs here (pretrained/README.md).
 DEFAULT_ALIGNMENT_EPOCHS = 20
-#: (pretrain, mse, full) epochs by default (paper: 100, 80, 80); about 50 min for 800 chairs.
-DEFAULT_JOINT_EPOCHS = (4, 4, 4)
+#: (pretrain, mse, full) epochs by default (paper: 100, 80, 80): the shipped networks' first run,
+#: 40 min for 800 chairs and 50 min for 2000 mugs here, on a shared machine (pretrained/README.md).
+DEFAULT_JOINT_EPOCHS = (1, 2, 10)
 STAGES = ("pretrain", "mse", "full")
-PRETRAIN_LR, PRETRAIN_LR_MIN, DECODER_LR = 1e-3, 1.25e-4, 1e-4
-FIRST_QUERIES = 2048
+PRETRAIN_LR, PRETRAIN_LR_MIN = 1e-3, 1.25e-4
+DECODER_LR = 1e-3                  # stage ii, the decoder alone
+FULL_LR, FULL_LR_MIN = 3e-4, 1e-4  # stage iii, everything: 3e-4, then 1e-4 for its last quarter
+FIRST_QUERIES = 512                # stage ii starts with this many queries per shape
+DEFAULT_QUERIES = 2048             # queries per shape per step at the end of stage ii and in stage iii
 
 
 @dataclass
@@ -165,14 +171,23 @@ def pretrain_lr(epoch: int, epochs: int) -> float:
     return max(PRETRAIN_LR * 0.5 ** halvings, PRETRAIN_LR_MIN)
 
 
-def query_count(epoch: int, epochs: int, stored: int) -> int:
-    """Stage-ii queries per shape: 2048 doubled after every quarter of ``epochs``, at most ``stored``.
+def query_count(epoch: int, epochs: int, final: int = DEFAULT_QUERIES) -> int:
+    """Stage-ii queries per shape, coarse to fine: 512 doubled after every quarter of ``epochs``, at most ``final``.
 
-    >>> [query_count(e, 80, 16384) for e in (0, 19, 20, 40, 60, 79)]
-    [2048, 2048, 4096, 8192, 16384, 16384]
+    >>> [query_count(e, 80, 2048) for e in (0, 19, 20, 40, 60, 79)]
+    [512, 512, 1024, 2048, 2048, 2048]
     """
     doublings = (4 * epoch) // max(1, epochs)
-    return int(min(FIRST_QUERIES * 2 ** doublings, stored))
+    return int(min(FIRST_QUERIES * 2 ** doublings, final))
+
+
+def full_lr(epoch: int, epochs: int) -> float:
+    """Stage-iii learning rate: 3e-4, then 1e-4 for the last quarter of ``epochs``.
+
+    >>> [full_lr(e, 8) for e in (0, 5, 6, 7)]
+    [0.0003, 0.0003, 0.0001, 0.0001]
+    """
+    return FULL_LR if 4 * epoch < 3 * max(1, epochs) else FULL_LR_MIN
 
 
 def _epoch_seed(seed: int, epoch: int) -> int:
@@ -292,9 +307,13 @@ def alignment_loss(translation, scale, batch) -> torch.Tensor:
 
     Why not the paper's EMD: the network's input is the ground-truth part
     itself (normalised), so the correspondence between placed and true
-    points is known and the optimal EMD matching tends to the identity as
-    the prediction improves; the L2 with that matching is what the authors'
-    code minimises, it is smooth, and for centred inputs it decomposes as
+    points is known. The placed points are a scaled, shifted copy of the
+    true ones (``s' q + t'`` against ``s q + t``), and for such a pair
+    matching every point with itself is an optimal EMD matching (for squared
+    distances by Cauchy-Schwarz, ``sum q_i . q_pi(i) <= sum |q_i|^2``; for
+    plain distances it held to 1e-7 on random cases checked in notebook 04),
+    so EMD needs no assignment solver here. The L2 with that matching is what
+    the authors' code minimises, it is smooth, and for centred inputs it decomposes as
     ``|t - c|^2 + (s - d)^2 mean|q|^2`` (no cross term), a clean signal for
     both outputs. An exact EMD (``losses.emd``) costs about 0.3 s per part on
     this CPU, i.e. about 1 s per chair and more than 10 minutes per epoch of
@@ -549,12 +568,14 @@ def _pretrain_loss(net, point_decoder, batch):
     """Chamfer between the decoded parts and the un-eroded part surfaces."""
     present = batch["present"]
     codes = net.encode_parts(batch["part_points"], batch["part_normals"], present)  # (B, P, C)
+    # the targets in the network's frame (shifted to the joint centre, see JointSynthesisNet)
+    targets = batch["target_points"] - net.origin(batch["part_points"], present)[:, None, None, :]
     recon, target = [], []
     for i, decoder in enumerate(point_decoder):      # one decoder per part label
         rows = present[:, i]
         if bool(rows.any()):
             recon.append(decoder(codes[rows, i]))
-            target.append(batch["target_points"][rows, i])
+            target.append(targets[rows, i])
     return reconstruction_loss(torch.cat(recon), torch.cat(target))
 
 
@@ -625,9 +646,9 @@ def _stage_optimizer(net, point_decoder, stage: int, lr: float):
     return torch.optim.Adam(params, lr=lr)
 
 
-def train_joints(data, *, config="lite", epochs=DEFAULT_JOINT_EPOCHS, batch_size=1, seed=0,
-                 device="cpu", out=None, resume=None, progress=True,
-                 repeat_bars=REPEAT_BARS) -> TrainResult:
+def train_joints(data, *, config="lite", epochs=DEFAULT_JOINT_EPOCHS, batch_size=4,
+                 queries=DEFAULT_QUERIES, frame="joint", seed=0, device="cpu", out=None,
+                 resume=None, progress=True, repeat_bars=REPEAT_BARS) -> TrainResult:
     """Train the joint synthesis network in the paper's three stages.
 
     Parameters
@@ -639,7 +660,13 @@ def train_joints(data, *, config="lite", epochs=DEFAULT_JOINT_EPOCHS, batch_size
         Epochs of stage i (``pretrain``), ii (``mse``) and iii (``full``);
         a stage may be 0. Paper: (100, 80, 80); default
         :data:`DEFAULT_JOINT_EPOCHS`.
-    batch_size : int, default 1 (paper)
+    batch_size : int, default 4
+        Shapes per step (paper: 1; see the module docstring).
+    queries : int, default 2048
+        Occupancy queries per shape per step, a fresh random subset of the
+        stored samples every epoch; stage ii grows from 512 up to it.
+    frame : {"joint", "object"}
+        The network's coordinate frame (:class:`~coalesce_lite.nn.joint.JointSynthesisNet`).
     seed : int
     device : str or torch.device
     out : str or Path, optional
@@ -681,13 +708,16 @@ def train_joints(data, *, config="lite", epochs=DEFAULT_JOINT_EPOCHS, batch_size
                            repeat_bars=repeat_bars)
     test_data = (JointData(dataset, "test", targets=epochs[0] > 0, seed=seed)
                  if dataset.test_indices else None)
-    stored = train_data.n_stored
-    settings = {"epochs": list(epochs), "batch_size": batch_size, "seed": seed,
-                "repeat_bars": int(repeat_bars)}
+    queries = _positive_int(queries, "queries")
+    if queries > train_data.n_stored:
+        raise ValueError(f"queries = {queries} exceeds the {train_data.n_stored} occupancy samples "
+                         f"stored per shape in {str(dataset.folder)!r}")
+    settings = {"epochs": list(epochs), "batch_size": batch_size, "queries": queries,
+                "frame": frame, "seed": seed, "repeat_bars": int(repeat_bars)}
 
     with _fork_rng(device):
         torch.manual_seed(seed)
-        net = JointSynthesisNet(train_data.part_names, config=config).to(device)
+        net = JointSynthesisNet(train_data.part_names, config=config, frame=frame).to(device)
         point_decoder = make_point_decoder(net, config).to(device)
         history, start, opt_state = [], 0, None
         if resume is not None:
@@ -699,7 +729,7 @@ def train_joints(data, *, config="lite", epochs=DEFAULT_JOINT_EPOCHS, batch_size
             _load_weights(point_decoder, meta["resume"]["point_decoder"], resume)
             history = list(meta.get("history", []))
             opt_state = (meta["resume"]["stage"], meta["resume"]["optimizer"])
-        log = _Log(out, _metadata("joints", dataset, config, settings), history)
+        log = _Log(out, dict(_metadata("joints", dataset, config, settings), frame=frame), history)
 
         total = sum(epochs)
         bar = tqdm(range(start, total), desc=f"joints {dataset.category}", initial=start,
@@ -708,7 +738,8 @@ def train_joints(data, *, config="lite", epochs=DEFAULT_JOINT_EPOCHS, batch_size
         for epoch in bar:
             t0 = time.perf_counter()
             stage, e = _stage_of(epoch, epochs)
-            lr = pretrain_lr(e, epochs[0]) if stage == 0 else DECODER_LR
+            lr = (pretrain_lr(e, epochs[0]) if stage == 0 else DECODER_LR if stage == 1
+                  else full_lr(e, epochs[2]))
             if opt_stage != stage:
                 optimizer = _stage_optimizer(net, point_decoder, stage, lr)
                 if opt_state is not None and opt_state[0] == STAGES[stage]:
@@ -716,8 +747,8 @@ def train_joints(data, *, config="lite", epochs=DEFAULT_JOINT_EPOCHS, batch_size
                 opt_stage, opt_state = stage, None
             for group in optimizer.param_groups:
                 group["lr"] = lr
-            n_queries = (None if stage == 0 else query_count(e, epochs[1], stored) if stage == 1
-                         else stored)
+            n_queries = (None if stage == 0 else query_count(e, epochs[1], queries) if stage == 1
+                         else queries)
             for d in (train_data, test_data):
                 if d is not None:
                     d.set_epoch(epoch)

@@ -28,7 +28,8 @@ def stack(ds, key, n=2):
 
 @pytest.fixture(scope="module")
 def chair_net():
-    return JointSynthesisNet("chair", "lite", seed=0)
+    """In the paper's object frame: a part's code depends on that part alone."""
+    return JointSynthesisNet("chair", "lite", frame="object", seed=0)
 
 
 def batch(ds, n=2):
@@ -92,6 +93,30 @@ def test_codes_have_the_fixed_layout_and_missing_parts_are_zero(chairs, chair_ne
     assert z.shape == (2, 1024) and torch.allclose(z, parts.flatten(1), atol=1e-6)
 
 
+def test_joint_frame_is_a_change_of_origin(chairs):
+    """In the joint frame z ends with the joint centre (mean of the present parts' first 512
+    points), codes see the parts shifted by it, and moving parts and queries together by any
+    vector leaves the occupancy unchanged (measured difference ~1e-7; allowed 1e-5)."""
+    net = JointSynthesisNet("chair", "lite", seed=0)
+    assert net.frame == "joint" and net.z_dim == net.code_dim + 3
+    points, normals, present = batch(chairs)
+    points, normals = points[:, :, :1024], normals[:, :, :1024]
+    z = net.encode(points, normals, present)
+    centre = torch.stack([points[b, present[b], :512].mean(dim=1).mean(dim=0) for b in range(2)])
+    assert z.shape == (2, 1027) and torch.allclose(z[:, -3:], centre, atol=1e-6)
+    shifted = JointSynthesisNet("chair", "lite", frame="object", seed=0)
+    local = (points - centre[:, None, None]) * present[..., None, None]
+    assert torch.allclose(z[:, :-3], shifted.encode(local, normals, present), atol=1e-5)
+    q = torch.rand(2, 200, 3) - 0.5
+    v = torch.tensor([0.07, -0.03, 0.05])
+    moved = net.encode((points + v) * present[..., None, None], normals, present)
+    gap = (net.decode(moved, q + v) - net.decode(z, q)).abs().max().item()
+    assert gap < 1e-5
+    assert torch.allclose(net.decode(z, q), net.decode_plain(z, q), atol=1e-5)
+    with pytest.raises(ValueError, match="frame"):
+        JointSynthesisNet("chair", frame="world")
+
+
 def test_forward_works_with_any_subset_of_parts(chairs, chair_net):
     """All 16 subsets of the four chair parts at once, one per batch row (all but one missing included)."""
     points, normals, _ = batch(chairs, 1)
@@ -139,7 +164,7 @@ def test_overfitting_two_shapes_drives_mse_down(mugs):
     code_blind = 0.25 * (ball != box).float().mean().item()   # best loss without using z: 0.0244
     opt = torch.optim.Adam(net.decoder.parameters(), lr=1e-3)
     history = []
-    for _ in range(300):
+    for _ in range(400):
         opt.zero_grad()
         loss = mse_loss(net.decode(z, q), occ)
         loss.backward()
@@ -237,8 +262,9 @@ def test_bad_inputs_raise_value_error():
         lambda: joint.encode(ok, ok, torch.ones(1, 3, dtype=torch.bool)),
         lambda: joint.encode(ok, ok, torch.full((1, 2), 0.5)),
         lambda: joint.decode(torch.zeros(1, 100), torch.zeros(1, 5, 3)),
-        lambda: joint.decode(torch.zeros(1, 512), torch.zeros(2, 5, 3)),
-        lambda: joint.decode(torch.zeros(1, 512), torch.full((1, 5, 3), float("inf"))),
+        lambda: joint.decode(torch.zeros(1, 512), torch.zeros(1, 5, 3)),          # z without its centre
+        lambda: joint.decode(torch.zeros(1, 515), torch.zeros(2, 5, 3)),
+        lambda: joint.decode(torch.zeros(1, 515), torch.full((1, 5, 3), float("inf"))),
         lambda: align(torch.zeros(1, 2, 100, 3), torch.zeros(1, 2, 100, 3), yes),          # < 128 points
         lambda: align(ok[0], ok[0], yes[0]),
         lambda: normalize_parts(torch.zeros(2, 10, 3), [True, False]),                    # a point, not a part

@@ -12,7 +12,7 @@ from coalesce_lite.checkpoint import CheckpointError, load_checkpoint, save_chec
 from coalesce_lite.cli import main
 from coalesce_lite.data import build_training_dataset
 from coalesce_lite.surface import boundary_distance, segmentation_boundary
-from coalesce_lite.train import (pretrain_lr, query_count, reconstruction_loss, train_alignment,
+from coalesce_lite.train import (full_lr, pretrain_lr, query_count, reconstruction_loss, train_alignment,
                                  train_joints)
 from coalesce_lite.training_data import AlignmentData, JointData
 
@@ -118,10 +118,13 @@ def test_bad_datasets(tmp_path, mugs):
 def test_schedules_follow_the_paper():
     assert [pretrain_lr(e, 100) for e in (0, 19, 20, 39, 40, 60, 80, 99)] == \
         [1e-3, 1e-3, 5e-4, 5e-4, 2.5e-4, 1.25e-4, 1.25e-4, 1.25e-4]
-    assert [query_count(e, 80, 16384) for e in (0, 19, 20, 40, 60, 79)] == \
-        [2048, 2048, 4096, 8192, 16384, 16384]
-    assert [query_count(e, 4, 16384) for e in range(4)] == [2048, 4096, 8192, 16384]
-    assert query_count(3, 4, 2048) == 2048
+    # coarse to fine: 512 queries per shape, doubled every quarter of stage ii, up to the final count
+    assert [query_count(e, 80, 4096) for e in (0, 19, 20, 40, 60, 79)] == \
+        [512, 512, 1024, 2048, 4096, 4096]
+    assert [query_count(e, 4, 2048) for e in range(4)] == [512, 1024, 2048, 2048]
+    # stage iii: 3e-4, then 1e-4 for the last quarter
+    assert [full_lr(e, 8) for e in range(8)] == [3e-4] * 6 + [1e-4] * 2
+    assert full_lr(0, 1) == 3e-4
 
 
 def test_reconstruction_loss_is_chamfer():
@@ -175,7 +178,8 @@ def test_joints_three_stages_deterministic_and_resume(tmp_path, mugs, chairs):
     kw = dict(batch_size=2, seed=0, progress=False)
     ref = train_joints(mugs, epochs=(1, 1, 2), out=tmp_path / "ref.pt", **kw)
     assert [r["stage"] for r in ref.history] == ["pretrain", "mse", "full", "full"]
-    assert [r["lr"] for r in ref.history] == [1e-3, 1e-4, 1e-4, 1e-4]
+    assert [r["lr"] for r in ref.history] == [1e-3, 1e-3, 3e-4, 3e-4]
+    assert [r["n_queries"] for r in ref.history] == [None, 512, 2048, 2048]
     first, mse, full = ref.history[0], ref.history[1], ref.history[2]
     assert first["train_mse"] is None and first["n_queries"] is None
     assert mse["train_match"] is None and mse["train_loss"] == mse["train_mse"]

@@ -159,9 +159,13 @@ def ball_query(xyz: torch.Tensor, centers: torch.Tensor, radius: float, k: int) 
 
     Point ``j`` is a neighbour of centre ``c`` when ``||xyz[j] - c|| <= radius``.
     Of all neighbours the ``k`` with the lowest indices are kept, in increasing
-    index order (as in the reference CUDA kernel, which scans the points in order);
-    since the points of a cloud come in random order this is a random subset of the
-    ball. Rows with fewer than ``k`` neighbours are padded by repeating the first
+    index order (as in the reference CUDA kernel, which scans the points in order).
+    Which subset that is depends on the order of the cloud: for randomly ordered
+    points a random one, but the course's part clouds (``erode_points``) are
+    sorted by distance to the joint, so there the kept neighbours are the ones
+    of the ball nearest to the joint (and FPS starts at the point nearest to it).
+    Training and inference see the same order, so the networks are consistent;
+    shuffle a cloud first to get PointNet++'s random subsets. Rows with fewer than ``k`` neighbours are padded by repeating the first
     (lowest-index) neighbour. A centre taken from ``xyz`` always has itself as a
     neighbour; a centre with no point in its ball gets its nearest point instead.
 
