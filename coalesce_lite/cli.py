@@ -3,6 +3,8 @@
     coalesce-lite demo [--out DIR]
     coalesce-lite data build --category chair --count N --out DIR
     coalesce-lite train alignment|joints --category chair --data DIR [--epochs ...] [--out PATH]
+    coalesce-lite evaluate alignment|joints --data DIR [--model PATH] [--out FILE.json]
+    coalesce-lite export CHECKPOINT [--out PATH]
 """
 from __future__ import annotations
 
@@ -48,9 +50,11 @@ def _parser() -> argparse.ArgumentParser:
                        help="network sizes (default: %(default)s)")
     train.add_argument("--epochs", type=int, nargs="+", default=None, metavar="N",
                        help="alignment: one count (default 20); joints: three counts, the "
-                            "pretrain, mse and full stages (default 4 4 4)")
+                            "pretrain, mse and full stages (default 1 2 10)")
+    train.add_argument("--queries", type=int, default=None,
+                       help="joints: occupancy queries per shape per step (default 2048)")
     train.add_argument("--batch-size", type=int, default=None,
-                       help="(default: 8 for alignment, 1 for joints, as in the paper)")
+                       help="(default: 8 for alignment, as in the paper; 4 shapes for joints)")
     train.add_argument("--out", default=None,
                        help="checkpoint file (default: KIND_CATEGORY_CONFIG.pt, or the --resume file)")
     train.add_argument("--resume", default=None, metavar="PATH",
@@ -60,7 +64,67 @@ def _parser() -> argparse.ArgumentParser:
     train.add_argument("--threads", type=int, default=1,
                        help="torch CPU threads (default: %(default)s; on a shared 2-core machine "
                             "two threads were measured 2-30x slower than one)")
+
+    ev = sub.add_parser("evaluate", help="measure a trained network on a dataset's test split",
+                        description="Alignment: mean translation and relative scale errors next to "
+                                    "the mean-placement baseline. Joints: IoU in the dilated joint "
+                                    "volume for the network, the assembled shape (network or eroded "
+                                    "parts) and the eroded parts alone.")
+    ev.add_argument("kind", choices=["alignment", "joints"])
+    ev.add_argument("--data", required=True, help="dataset folder (its category picks the model)")
+    ev.add_argument("--model", default=None, metavar="PATH",
+                    help="checkpoint to evaluate (default: the shipped pretrained network)")
+    ev.add_argument("--split", default="test", choices=["test", "train"])
+    ev.add_argument("--limit", type=int, default=None, help="only the first N shapes (joints)")
+    ev.add_argument("--out", default=None, metavar="FILE", help="also write the results as JSON")
+    ev.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: %(default)s)")
+
+    ex = sub.add_parser("export", help="strip a training checkpoint for shipping",
+                        description="Copy a checkpoint without its optimizer state and stage-i "
+                                    "decoder; by default into the package's pretrained folder, "
+                                    "under the name load_pretrained looks for.")
+    ex.add_argument("checkpoint")
+    ex.add_argument("--out", default=None, help="destination (default: the shipped file)")
     return p
+
+
+def _evaluate(args) -> int:
+    import json
+    from pathlib import Path
+
+    import torch
+
+    from . import metrics
+    from .checkpoint import load_checkpoint
+    from .pretrained import load_pretrained
+    from .training_data import open_training_dataset
+    if args.threads < 1:
+        raise ValueError(f"--threads must be at least 1, got {args.threads}")
+    dataset = open_training_dataset(args.data)
+    if args.model is None:
+        model, meta = load_pretrained(args.kind, dataset.category)
+    else:
+        model, meta = load_checkpoint(args.model, kind=args.kind, category=dataset.category)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(args.threads)
+    try:
+        if args.kind == "alignment":
+            result = metrics.evaluate_alignment(model, dataset, split=args.split)
+        else:
+            result = metrics.evaluate_joints(model, dataset, split=args.split, limit=args.limit)
+    finally:
+        torch.set_num_threads(threads)
+    summary = {k: v for k, v in result.items() if k != "per_shape"}
+    summary.update(category=dataset.category, model=args.model or "pretrained",
+                   model_epoch=meta.get("epoch"), data_config_hash=dataset.config_hash)
+    text = json.dumps(summary, indent=2)
+    print(text)
+    if args.out is not None:
+        from data_gen.io import atomic_write
+        full = dict(summary, per_shape=result.get("per_shape"))
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(Path(args.out), lambda f: f.write((json.dumps(full, indent=2) + "\n").encode()))
+    return 0
 
 
 def _train(args) -> int:
@@ -79,7 +143,7 @@ def _train(args) -> int:
     if args.threads < 1:
         raise ValueError(f"--threads must be at least 1, got {args.threads}")
     batch_size = args.batch_size if args.batch_size is not None else (
-        8 if args.kind == "alignment" else 1)
+        8 if args.kind == "alignment" else 4)
     common = dict(config=args.config, batch_size=batch_size, seed=args.seed,
                   device=args.device, out=out, resume=args.resume)
     import torch
@@ -89,6 +153,8 @@ def _train(args) -> int:
         if args.kind == "alignment":
             if args.epochs is not None and len(args.epochs) != 1:
                 raise ValueError(f"--epochs takes one count for alignment, got {args.epochs}")
+            if args.queries is not None:
+                raise ValueError("--queries applies to joints only")
             epochs = args.epochs[0] if args.epochs else train.DEFAULT_ALIGNMENT_EPOCHS
             run = train.train_alignment(dataset, epochs=epochs, **common)
         else:
@@ -96,7 +162,8 @@ def _train(args) -> int:
                 raise ValueError(f"--epochs takes three counts for joints (pretrain mse full), "
                                  f"got {args.epochs}")
             epochs = tuple(args.epochs) if args.epochs else train.DEFAULT_JOINT_EPOCHS
-            run = train.train_joints(dataset, epochs=epochs, **common)
+            queries = args.queries if args.queries is not None else train.DEFAULT_QUERIES
+            run = train.train_joints(dataset, epochs=epochs, queries=queries, **common)
     except KeyboardInterrupt:
         if out.exists():
             print(f"coalesce-lite: interrupted; {out} holds the last finished epoch: add "
@@ -130,6 +197,11 @@ def main(argv=None) -> int:
                   f"({len(ds.train)} train, {len(ds.test)} test; configuration {ds.config_hash})")
         elif args.command == "train":
             return _train(args)
+        elif args.command == "evaluate":
+            return _evaluate(args)
+        elif args.command == "export":
+            from .pretrained import export_pretrained
+            print(f"wrote {export_pretrained(args.checkpoint, args.out)}")
     except ValueError as err:
         print(f"coalesce-lite: error: {err}", file=sys.stderr)
         return 2
