@@ -13,6 +13,13 @@ Learning (imported on demand, they load torch)
 nn        : PointNet++ encoders, the alignment and joint synthesis networks
 losses    : L_mse, L_match, EMD, Chamfer
 train     : the training loops (``coalesce-lite train``); checkpoint: saving/loading
+pretrained: the shipped networks (``load_pretrained``) and ``export_pretrained``
+metrics   : alignment errors and joint-volume IoU (``coalesce-lite evaluate``)
+
+Assembly (imported on demand; in progress)
+------------------------------------------
+tto        : test-time optimisation of part transforms and decoder (paper 3.3)
+extraction : coarse-to-fine field evaluation and marching cubes (paper 3.4)
 """
 from .surface import SurfaceSamples, sample_surface, segmentation_boundary, boundary_distance
 from .erosion import PartPoints, erode, erode_points, boundary_loops

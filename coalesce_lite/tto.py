@@ -1,0 +1,536 @@
+"""Test-time optimisation (paper 3.3): fit the part placements and the decoder to one input.
+
+The feed-forward joint network rarely meets the open boundaries of the parts
+exactly. For one test input, COALESCE therefore minimises the L1 version of
+the part-joint matching term,
+
+    h({s}, {t}, W) = 1 / (2 |N(J)|) sum_{p in N(J)} |f(p + lam n)| + |f(p - lam n) - 1|,
+
+over a scale ``s_i`` and a translation ``t_i`` per part and the weights ``W``
+of the IM-NET decoder. ``N(J)`` are 1024 part points near the joint
+(:func:`match_points_from_parts`), ``n`` their unit normals, ``lam = 0.005``.
+Just outside the part surface (``p + lam n``) the field should be empty,
+just inside (``p - lam n``) full: the joint's 0.5 level set then runs into
+the parts' open boundaries.
+
+The two kinds of unknowns want very different step sizes, so the steps
+alternate (the authors' code): even steps move the transforms (Adam, lr
+0.002, decoder frozen), odd steps the decoder weights (Adam, lr 1e-4,
+transforms frozen), both with ``betas = (0.5, 0.999)``; 25 rounds of two
+steps by default. The encoders are never optimised.
+
+Conventions of this module
+--------------------------
+- Transforms act about each part's own centroid ``c_i`` (the mean of its N
+  input points, fixed at the start): ``x' = x + (s_i - 1)(x - c_i) + t_i``,
+  i.e. ``c_i + s_i (x - c_i) + t_i``, written so that the identity
+  (``s = 1, t = 0``, the start) returns the input bit for bit. About the
+  centroid, a scale change does not also shift the part (about the origin a
+  leg 0.4 away would slide 0.004 of the bbox diagonal per 1 % of scale).
+- Normals are unchanged: translation and a positive scale keep them.
+- The shape code is recomputed from the transformed part points at every
+  step, so in the transform steps the gradient flows through the encoders
+  too; in the joint frame the joint centre, part of ``z``, follows the parts.
+  A common translation of all parts therefore leaves ``h`` unchanged (only
+  the parts' relative placement is determined), so in the joint frame the
+  mean translation of the present parts is reset to zero after every
+  transform step. In exact arithmetic that changes no value of ``h`` and no
+  gradient (in float32, the last digits); it only stops the drift that
+  Adam's per-coordinate steps give the whole object (measured without it on
+  test chairs 4 and 9: 0.022 and 0.010 in 25 rounds, the same h to 1e-4).
+- The input network is never changed: the optimisation runs on a deep copy,
+  in eval mode (there is no batch norm or dropout).
+- Nothing is random; ``seed`` fixes torch's RNG inside the call anyway (the
+  caller's RNG state is left as it was), so runs are identical.
+
+Cost: one encoder pass per round (the code of a decoder step is reused, with
+its graph, by the next transform step: the transforms do not change in
+between), which is most of the time. 25 rounds on one torch thread, with the
+machine's other core busy: about 4 to 6 s for a chair, 2 to 4 s for a mug.
+
+Caveat (measured with the lite networks shipped at the time of writing): h
+falls (by 20 to 25 % on test mugs, 5 to 7 % on test chairs in 25 rounds), but
+the parts do not reliably move toward their ground-truth placement: from it,
+TTO moved them by 0.013 to 0.045 of the diagonal (relative RMS). Adam's
+normalised steps move each unknown by about ``lr_transform`` per step even
+where h is nearly flat.
+
+>>> import data_gen
+>>> from coalesce_lite import erode_points
+>>> from coalesce_lite.pretrained import load_pretrained
+>>> from coalesce_lite import tto
+>>> net, _ = load_pretrained("joints", "mug")
+>>> s = data_gen.generate("mug", 4)                       # a held-out test mug
+>>> pp = erode_points(s.mesh, s.face_labels, s.part_names)
+>>> r = tto.test_time_optimize(net, pp.points, pp.normals, pp.present, rounds=2)
+>>> len(r.history), [h["phase"] for h in r.history[:2]], r.scale.shape, r.translation.shape
+(4, ['transform', 'decoder'], (2,), (2, 3))
+"""
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ._checks import check_seed
+
+__all__ = ["N_MATCH", "ROUNDS", "LR_TRANSFORM", "LR_DECODER", "BETAS", "LAMBDA", "TTOResult",
+           "match_points_from_parts", "tto_objective", "test_time_optimize"]
+
+#: Size of N(J), the near-joint points of the matching objective (paper: 1024).
+N_MATCH = 1024
+#: Rounds of (transform step, decoder step) (paper: 25).
+ROUNDS = 25
+#: Adam step sizes of the transforms and of the decoder weights (paper: 0.002 and 1e-4).
+LR_TRANSFORM = 0.002
+LR_DECODER = 1e-4
+#: Adam's (beta1, beta2), as in the authors' code.
+BETAS = (0.5, 0.999)
+#: Offset along the normal of the matching queries (paper: 0.005).
+LAMBDA = 0.005
+
+
+# ----------------------------------------------------------------------------- checks
+
+def _positive_int(value, name: str) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def _positive_float(value, name: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not np.isfinite(v) or v <= 0:
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+    return v
+
+
+def _check_betas(betas) -> tuple:
+    try:
+        b = tuple(float(x) for x in betas)
+    except (TypeError, ValueError):
+        raise ValueError(f"betas must be two numbers in [0, 1), got {betas!r}") from None
+    if len(b) != 2 or not all(np.isfinite(x) and 0 <= x < 1 for x in b):
+        raise ValueError(f"betas must be two numbers in [0, 1), got {betas!r}")
+    return b
+
+
+def _to_numpy(x, name: str) -> np.ndarray:
+    if isinstance(x, torch.Tensor):
+        x = x.detach().cpu().numpy()
+    try:
+        a = np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be an array of numbers, got {type(x).__name__}") from None
+    return a
+
+
+def _check_parts(points, normals, present, n_parts=None):
+    """(P, N, 3) float64 points and normals, (P,) bool present, checked."""
+    points = _to_numpy(points, "points")
+    if points.ndim != 3 or points.shape[2] != 3 or points.shape[0] == 0 or points.shape[1] == 0:
+        raise ValueError(f"points must have shape (P, N, 3): N points for each of P parts, got {points.shape}")
+    if n_parts is not None and points.shape[0] != n_parts[0]:
+        raise ValueError(n_parts[1].format(got=points.shape[0]))
+    normals = _to_numpy(normals, "normals")
+    if normals.shape != points.shape:
+        raise ValueError(f"normals must have the shape of points {points.shape}, got {normals.shape}")
+    present = np.asarray(present.detach().cpu() if isinstance(present, torch.Tensor) else present)
+    if present.shape != (points.shape[0],):
+        raise ValueError(f"present must have shape ({points.shape[0]},): one flag per part, got {present.shape}")
+    if present.dtype != bool:
+        if not np.issubdtype(present.dtype, np.integer) or not np.isin(present, (0, 1)).all():
+            raise ValueError(f"present must be a bool (or 0/1) array, got {present.dtype} values "
+                             f"{present.tolist()}")
+        present = present == 1
+    if not present.any():
+        raise ValueError("no part is present (present is all False): there is nothing to optimise")
+    for name, a in (("points", points), ("normals", normals)):
+        bad = ~np.isfinite(a).all(axis=(1, 2))
+        if bad.any():
+            raise ValueError(f"{name} of part(s) {np.flatnonzero(bad).tolist()} contain NaN or infinite values")
+    length = np.linalg.norm(normals[present], axis=-1)
+    if (length < 1e-6).any():
+        raise ValueError(f"normals of the present parts have {int((length < 1e-6).sum())} (near) zero vectors; "
+                         "the matching objective needs a direction at every point")
+    return points, normals, present
+
+
+def _split_counts(present: np.ndarray, n: int, n_points: int) -> np.ndarray:
+    """Match points per part: ``n`` shared evenly by the present parts (the first ones get the remainder)."""
+    idx = np.flatnonzero(present)
+    counts = np.zeros(len(present), dtype=np.int64)
+    counts[idx] = n // len(idx)
+    counts[idx[: n % len(idx)]] += 1
+    if counts.max() > n_points:
+        raise ValueError(f"n={n} match points over {len(idx)} present part(s) need {counts.max()} points per part, "
+                         f"but each part has only {n_points}")
+    return counts
+
+
+def _match_index(present: np.ndarray, n: int, n_points: int):
+    """(part index (n,), point index (n,)) of the match points."""
+    counts = _split_counts(present, n, n_points)
+    part = np.repeat(np.arange(len(present)), counts)
+    point = np.concatenate([np.arange(c) for c in counts])
+    return part, point
+
+
+# ----------------------------------------------------------------------------- match points
+
+def match_points_from_parts(points, normals, present, n: int = N_MATCH):
+    """The near-joint points N(J) of the present parts, found without ground truth.
+
+    Every part's points come sorted by distance to the joint (the first ones
+    are the nearest, as :func:`coalesce_lite.erosion.erode_points` stores
+    them), so N(J) is the first points of each present part. The ``n``
+    points are shared *evenly* by the present parts (``n // K`` each for K
+    present parts; the first ``n % K`` present parts, in part order, get one
+    more): the joint must meet every part, and the size of a part says
+    nothing about how much of its boundary the joint touches. (Training used
+    the 1024 points globally nearest to the joint, which a test input cannot
+    know: joint distances are not comparable between parts from different
+    objects.)
+
+    Parameters
+    ----------
+    points : (P, N, 3) array_like
+        Part point clouds, block ``i`` for part ``i``, each sorted by joint distance.
+    normals : (P, N, 3) array_like
+        Their outward normals (non-zero for present parts).
+    present : (P,) bool array_like
+    n : int, default 1024
+        Size of N(J); at most ``K * N``.
+
+    Returns
+    -------
+    points : (n, 3) float32
+    normals : (n, 3) float32, unit length
+    labels : (n,) int64, the part index of each point, ascending
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> pts = np.random.default_rng(0).random((2, 600, 3)); nrm = np.ones((2, 600, 3))
+    >>> p, nr, lab = match_points_from_parts(pts, nrm, [True, True], n=1024)
+    >>> p.shape, np.bincount(lab).tolist(), bool(np.allclose(np.linalg.norm(nr, axis=1), 1))
+    ((1024, 3), [512, 512], True)
+    """
+    n = _positive_int(n, "n")
+    points, normals, present = _check_parts(points, normals, present)
+    part, point = _match_index(present, n, points.shape[1])
+    nrm = normals[part, point]
+    nrm = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
+    return points[part, point].astype(np.float32), nrm.astype(np.float32), part.astype(np.int64)
+
+
+# ----------------------------------------------------------------------------- the objective
+
+def _match_l1(net, placed, z, normals, part, point, lam):
+    """h: mean |f(q) - target| over the 2n matching queries of the placed points (1, P, N, 3), code z."""
+    from .losses import match_queries
+
+    queries, targets = match_queries(placed[:, part, point], normals[:, part, point], lam)
+    return torch.mean(torch.abs(net.decode(z, queries) - targets))
+
+
+def _check_net(net, category):
+    from .nn.joint import JointSynthesisNet
+
+    if not isinstance(net, JointSynthesisNet):
+        raise ValueError(f"net must be a JointSynthesisNet (load_pretrained('joints', category)), "
+                         f"got {type(net).__name__}")
+    if category is not None and category != net.category:
+        raise ValueError(f"the network is a {net.category!r} network, but category {category!r} was asked for: "
+                         "use the joint network of the parts' category")
+    names = ", ".join(net.part_names)
+    return (len(net.part_names),
+            f"points has {{got}} part blocks, but the {net.category!r} network expects {len(net.part_names)} "
+            f"({names}): is the network of another category?")
+
+
+def _inputs(net, points, normals, present, category, device):
+    n_parts = _check_net(net, category)
+    points, normals, present = _check_parts(points, normals, present, n_parts)
+    if points.shape[1] < net.min_points:
+        raise ValueError(f"each part needs at least {net.min_points} points (the encoders' minimum), "
+                         f"got {points.shape[1]}")
+    extent = points[present].max(axis=1) - points[present].min(axis=1)       # (K, 3)
+    flat = np.flatnonzero(extent.max(axis=1) <= 1e-9)
+    if len(flat):
+        names = [net.part_names[i] for i in np.flatnonzero(present)[flat]]
+        raise ValueError(f"part(s) {names} have all their points at one place: not a part to place")
+    as_t = lambda a: torch.as_tensor(a, dtype=torch.float32, device=device)[None]   # noqa: E731
+    return as_t(points), as_t(normals), torch.as_tensor(present, device=device)[None], present
+
+
+def tto_objective(net, points, normals, present, *, n: int = N_MATCH, lam: float = LAMBDA,
+                  category=None) -> float:
+    """The matching objective h of parts placed as given, with the network as it is.
+
+    Parameters
+    ----------
+    net : JointSynthesisNet
+    points, normals : (P, N, 3) array_like
+        Placed part points (sorted by joint distance) and their normals.
+    present : (P,) bool array_like
+    n : int, default 1024, size of N(J) (:func:`match_points_from_parts`)
+    lam : float, default 0.005
+    category : str, optional, checked against the network's category
+
+    Returns
+    -------
+    float
+        ``mean |f(p + lam n)| + |f(p - lam n) - 1|`` over the match points, halved (in [0, 1] up
+        to the output clamp's leak).
+
+    Examples
+    --------
+    >>> net, _ = load_pretrained("joints", "mug")                        # doctest: +SKIP
+    >>> h = tto_objective(net, pp.points, pp.normals, pp.present)       # doctest: +SKIP
+    >>> 0.0 <= h <= 1.0                                                  # doctest: +SKIP
+    True
+    """
+    n = _positive_int(n, "n")
+    lam = _positive_float(lam, "lam")
+    device = net.device if hasattr(net, "device") else "cpu"
+    placed, nrm, pres, present_np = _inputs(net, points, normals, present, category, device)
+    part, point = _match_index(present_np, n, placed.shape[2])
+    was_training = net.training
+    net.eval()
+    try:
+        with torch.no_grad():
+            return float(_match_l1(net, placed, net.encode(placed, nrm, pres), nrm, part, point, lam))
+    finally:
+        net.train(was_training)
+
+
+# ----------------------------------------------------------------------------- optimisation
+
+@dataclass
+class TTOResult:
+    """What :func:`test_time_optimize` returns.
+
+    Attributes
+    ----------
+    model : JointSynthesisNet
+        The optimised deep copy (eval mode); the input network is untouched.
+    scale : (P,) float32
+        Per-part scale about the part's centroid (1 for absent parts).
+    translation : (P, 3) float32
+        Per-part translation (zeros for absent parts).
+    centers : (P, 3) float32
+        The centroids the scales act about (mean of each part's input points).
+    points : (P, N, 3) float32
+        The transformed part points, ``points + (scale - 1)(points - centers) + translation``
+        per part (absent parts as given).
+    normals : (P, N, 3) float32
+        The input normals (unchanged by the transforms).
+    present : (P,) bool
+    z : (1, z_dim) float32 tensor
+        The shape code of the transformed parts (on the optimisation's device); decode with
+        ``model.decode(z, queries)``.
+    match_points, match_normals : (n, 3) float32
+        N(J) after the transforms, and their normals.
+    match_labels : (n,) int64
+    history : list of dict
+        One per step: ``step`` (0, 1, ...), ``round``, ``phase`` ("transform" on even steps,
+        "decoder" on odd ones) and ``objective``, the value of h that step started from
+        (before its update).
+    objective_before : float
+        h of the input placement and network (equals ``history[0]["objective"]``).
+    objective_after : float
+        h after the last step.
+    """
+
+    model: object
+    scale: np.ndarray
+    translation: np.ndarray
+    centers: np.ndarray
+    points: np.ndarray
+    normals: np.ndarray
+    present: np.ndarray
+    z: torch.Tensor
+    match_points: np.ndarray
+    match_normals: np.ndarray
+    match_labels: np.ndarray
+    history: list
+    objective_before: float
+    objective_after: float
+
+    @property
+    def objectives(self) -> np.ndarray:
+        """(2 * rounds,) float64: the ``objective`` column of :attr:`history`, for plotting."""
+        return np.array([h["objective"] for h in self.history])
+
+
+def _place(points, centers, scale, translation):
+    """Transformed points (1, P, N, 3); exactly ``points`` at the identity."""
+    return points + (scale - 1.0)[None, :, None, None] * (points - centers[None, :, None, :]) \
+        + translation[None, :, None, :]
+
+
+def test_time_optimize(net, points, normals, present, *, rounds: int = ROUNDS,
+                       lr_transform: float = LR_TRANSFORM, lr_decoder: float = LR_DECODER,
+                       betas=BETAS, lam: float = LAMBDA, n: int = N_MATCH, seed: int = 0,
+                       category=None, device="cpu", progress: bool = False) -> TTOResult:
+    """Alternate Adam on the part transforms and on the decoder weights (paper 3.3).
+
+    Step ``2k`` (phase "transform") moves the per-part scales and translations
+    with the decoder frozen; step ``2k + 1`` (phase "decoder") moves the
+    decoder's weights with the transforms frozen. Both minimise the L1
+    matching objective h on the ``n`` near-joint points of
+    :func:`match_points_from_parts`, which move with their part; the shape
+    code is recomputed from the transformed parts at every step. See the
+    module docstring for the conventions (transforms about each part's
+    centroid, identity at the start).
+
+    Parameters
+    ----------
+    net : JointSynthesisNet
+        E.g. ``load_pretrained("joints", category)[0]``; never modified (a deep copy is optimised).
+    points : (P, N, 3) array_like
+        Aligned part points, block ``i`` for ``net.part_names[i]``, each sorted by joint
+        distance (first ``n_local`` nearest), N >= ``net.min_points`` (512); finite everywhere
+        (absent parts' blocks are ignored: zeros, as ``erode_points`` writes them, are fine).
+    normals : (P, N, 3) array_like
+        Their outward normals (non-zero for present parts).
+    present : (P,) bool array_like
+    rounds : int, default 25
+        Rounds of one transform step and one decoder step (2 * rounds steps).
+    lr_transform, lr_decoder : float, default 0.002 and 1e-4
+        Adam step sizes.
+    betas : (float, float), default (0.5, 0.999)
+    lam : float, default 0.005
+    n : int, default 1024, size of N(J)
+    seed : int
+        Seeds torch's RNG inside the call (nothing here draws from it; kept for safety).
+    category : str, optional
+        When given, the network must be of this category.
+    device : str or torch.device, default "cpu"
+    progress : bool
+        Show a tqdm bar.
+
+    Returns
+    -------
+    TTOResult
+
+    Raises
+    ------
+    ValueError
+        ``rounds < 1``, non-positive step sizes, bad ``betas``, wrong shapes, non-finite points
+        or normals, no present part, fewer points per part than the encoders need, a part whose
+        points all coincide, a network that is not a JointSynthesisNet or is of another category.
+
+    Examples
+    --------
+    >>> r = test_time_optimize(net, pp.points, pp.normals, pp.present, rounds=5)   # doctest: +SKIP
+    >>> r.objective_after < r.objective_before                                      # doctest: +SKIP
+    True
+    """
+    rounds = _positive_int(rounds, "rounds")
+    lr_transform = _positive_float(lr_transform, "lr_transform")
+    lr_decoder = _positive_float(lr_decoder, "lr_decoder")
+    betas = _check_betas(betas)
+    lam = _positive_float(lam, "lam")
+    n = _positive_int(n, "n")
+    seed = check_seed(seed)
+    try:
+        device = torch.device(device)
+    except (TypeError, RuntimeError):
+        raise ValueError(f"device must name a torch device, got {device!r}") from None
+    x, nrm, pres, present_np = _inputs(net, points, normals, present, category, device)
+    part, point = _match_index(present_np, n, x.shape[2])
+
+    from tqdm.auto import tqdm
+
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        model = copy.deepcopy(net).to(device).eval()
+        flags = [p.requires_grad for p in model.parameters()]
+        for p in model.parameters():
+            p.requires_grad_(False)
+        decoder_params = list(model.decoder.parameters())
+
+        P = x.shape[1]
+        w = pres[0].to(x.dtype)
+        centers = (x[0].mean(dim=1) * w[:, None]).detach()                       # (P, 3)
+        scale = torch.ones(P, device=device, requires_grad=True)
+        translation = torch.zeros(P, 3, device=device, requires_grad=True)
+        opt_t = torch.optim.Adam([scale, translation], lr=lr_transform, betas=betas)
+        opt_d = torch.optim.Adam(decoder_params, lr=lr_decoder, betas=betas)
+        gauge = model.frame == "joint"
+
+        def encode():
+            """Placed points and their code, with the graph back to the transforms."""
+            placed = _place(x, centers, scale, translation)
+            return placed, model.encode(placed, nrm, pres)
+
+        # One encoder pass per round: the code computed for a decoder step (transforms
+        # frozen) is the code of the next transform step too, so its graph is kept for that
+        # step's backward; only the decoder runs again (with the updated weights).
+        placed, z = encode()
+        history = []
+        bar = tqdm(range(2 * rounds), desc="test-time optimisation", leave=False, disable=not progress)
+        for step in bar:
+            if step % 2 == 0:                    # transforms move, decoder frozen
+                loss = _match_l1(model, placed, z, nrm, part, point, lam)
+                opt_t.zero_grad(set_to_none=True)
+                loss.backward()
+                for g in (scale.grad, translation.grad):
+                    g[~pres[0]] = 0.0            # absent parts stay at the identity
+                opt_t.step()
+                if gauge:                        # h cannot see a common translation: keep its mean at 0
+                    with torch.no_grad():
+                        translation[pres[0]] -= translation[pres[0]].mean(dim=0)
+                phase = "transform"
+            else:                                # decoder moves, transforms frozen
+                placed, z = encode()
+                for p in decoder_params:
+                    p.requires_grad_(True)
+                loss = _match_l1(model, placed.detach(), z.detach(), nrm, part, point, lam)
+                opt_d.zero_grad(set_to_none=True)
+                loss.backward()
+                opt_d.step()
+                for p in decoder_params:
+                    p.requires_grad_(False)
+                phase = "decoder"
+            value = float(loss.detach())
+            if not np.isfinite(value):
+                raise ValueError(f"the objective became {value} at step {step}: the network or the "
+                                 "inputs produce non-finite values")
+            history.append({"step": step, "round": step // 2, "phase": phase, "objective": value})
+            bar.set_postfix(objective=f"{value:.4f}")
+
+        placed, z = placed.detach(), z.detach()       # the last decoder step's: transforms unchanged since
+        with torch.no_grad():
+            after = float(_match_l1(model, placed, z, nrm, part, point, lam))
+        for p, flag in zip(model.parameters(), flags):
+            p.requires_grad_(flag)
+
+    placed_np = placed[0].cpu().numpy().astype(np.float32)
+    return TTOResult(
+        model=model,
+        scale=scale.detach().cpu().numpy().astype(np.float32),
+        translation=translation.detach().cpu().numpy().astype(np.float32),
+        centers=centers.cpu().numpy().astype(np.float32),
+        points=placed_np,
+        normals=nrm[0].cpu().numpy().astype(np.float32),
+        present=present_np.copy(),
+        z=z,
+        match_points=placed_np[part, point].copy(),
+        match_normals=(nrm[0, part, point] / torch.linalg.vector_norm(nrm[0, part, point], dim=-1,
+                                                                       keepdim=True)).cpu().numpy(),
+        match_labels=part.astype(np.int64),
+        history=history,
+        objective_before=history[0]["objective"],
+        objective_after=after,
+    )
+
+
+test_time_optimize.__test__ = False     # not a pytest test, whatever imports it
