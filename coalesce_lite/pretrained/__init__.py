@@ -1,0 +1,110 @@
+"""The pretrained networks shipped with the package, and how to make your own.
+
+Files (``<kind>_<category>_<config>.pt`` in this folder), each produced by
+the commands in ``README.md`` of this folder from a dataset that
+``coalesce-lite data build`` makes, then stripped of its training state by
+:func:`export_pretrained` (weights, metadata and the loss history stay;
+optimizer state and the stage-i point decoder go).
+
+>>> from coalesce_lite.pretrained import load_pretrained, available
+>>> sorted(available())                                       # doctest: +SKIP
+[('alignment', 'chair', 'lite'), ('alignment', 'mug', 'lite'), ('joints', 'chair', 'lite'), ('joints', 'mug', 'lite')]
+>>> net, meta = load_pretrained("alignment", "mug")            # doctest: +SKIP
+>>> meta["category"], meta["part_names"]                       # doctest: +SKIP
+('mug', ['body', 'handle'])
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..checkpoint import KINDS, CheckpointError, load_checkpoint, save_checkpoint
+
+__all__ = ["FOLDER", "available", "pretrained_path", "load_pretrained", "export_pretrained"]
+
+#: Folder holding the shipped ``.pt`` files.
+FOLDER = Path(__file__).resolve().parent
+
+
+def _check(kind, category, config):
+    import data_gen
+    from ..checkpoint import CONFIGS
+    if kind not in KINDS:
+        raise ValueError(f"kind must be one of {list(KINDS)}, got {kind!r}")
+    if category not in data_gen.CATEGORIES:
+        raise ValueError(f"category must be one of {list(data_gen.CATEGORIES)}, got {category!r}")
+    if config not in CONFIGS:
+        raise ValueError(f"config must be one of {list(CONFIGS)}, got {config!r}")
+
+
+def pretrained_path(kind: str, category: str, config: str = "lite") -> Path:
+    """Path of the shipped file for ``(kind, category, config)`` (it may not exist)."""
+    _check(kind, category, config)
+    return FOLDER / f"{kind}_{category}_{config}.pt"
+
+
+def available() -> list:
+    """``(kind, category, config)`` of every shipped file."""
+    out = []
+    for path in sorted(FOLDER.glob("*.pt")):
+        parts = path.stem.split("_")
+        if len(parts) == 3:
+            out.append(tuple(parts))
+    return out
+
+
+def load_pretrained(kind: str, category: str, config: str = "lite", *, device="cpu"):
+    """Load a shipped network.
+
+    Parameters
+    ----------
+    kind : {"alignment", "joints"}
+    category : {"chair", "mug"}
+    config : {"lite", "paper"}
+        Only ``"lite"`` networks are shipped.
+    device : str or torch.device
+
+    Returns
+    -------
+    model : AlignmentNet or JointSynthesisNet, eval mode
+    metadata : dict
+        Category, part names, configuration, training settings and history,
+        data configuration hash, library version.
+
+    Raises
+    ------
+    ValueError
+        Unknown kind, category or config.
+    CheckpointError
+        No shipped file for this combination (names the ones there are), or
+        a damaged file.
+    """
+    path = pretrained_path(kind, category, config)
+    if not path.exists():
+        have = ", ".join("/".join(k) for k in available()) or "none"
+        raise CheckpointError(f"no pretrained {kind} network for {category!r} ({config}) ships "
+                              f"with this package (shipped: {have}); train one with "
+                              f"'coalesce-lite train {kind} --category {category}'")
+    return load_checkpoint(path, kind=kind, category=category, config=config, device=device)
+
+
+def export_pretrained(checkpoint, out=None) -> Path:
+    """Copy a training checkpoint without its resume state (optimizer, point decoder).
+
+    Parameters
+    ----------
+    checkpoint : str or Path
+        Written by :mod:`coalesce_lite.train`.
+    out : str or Path, optional
+        Destination (default: the shipped file for its kind, category and config).
+
+    Returns
+    -------
+    Path
+    """
+    model, meta = load_checkpoint(checkpoint)
+    meta = {k: v for k, v in meta.items() if k != "resume"}
+    if "data_folder" in meta:                  # only the folder's name: no path of the training machine
+        meta["data_folder"] = Path(str(meta["data_folder"])).name
+    if out is None:
+        out = pretrained_path(meta["kind"], meta["category"], meta["config"])
+    return save_checkpoint(out, model, metadata=meta)

@@ -1,0 +1,110 @@
+"""The shipped networks: present, small, loadable with weights_only, refusing what does not fit."""
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+import data_gen
+from coalesce_lite.checkpoint import CheckpointError, load_checkpoint
+from coalesce_lite.nn.alignment import AlignmentNet
+from coalesce_lite.nn.joint import JointSynthesisNet
+from coalesce_lite.pretrained import (FOLDER, available, export_pretrained, load_pretrained,
+                                      pretrained_path)
+
+SHIPPED = [(k, c) for k in ("alignment", "joints") for c in ("chair", "mug")]
+
+
+def test_every_model_ships_and_is_small():
+    assert sorted(available()) == sorted((k, c, "lite") for k, c in SHIPPED)
+    for kind, category in SHIPPED:
+        size = pretrained_path(kind, category).stat().st_size
+        assert size < 20e6, (kind, category, size)          # measured 1.9-4.4 MB
+
+
+@pytest.mark.parametrize("kind,category", SHIPPED)
+def test_shipped_models_load_with_their_metadata(kind, category):
+    net, meta = load_pretrained(kind, category)
+    cls = AlignmentNet if kind == "alignment" else JointSynthesisNet
+    assert isinstance(net, cls) and not net.training
+    assert meta["category"] == category and meta["kind"] == kind and meta["config"] == "lite"
+    assert meta["part_names"] == list(data_gen.PART_NAMES[category])
+    assert "resume" not in meta                               # exported: no optimizer state
+    assert "/" not in meta.get("data_folder", "")               # no path of the training machine
+    assert len(meta["history"]) == meta["epoch"] >= 1
+    assert all(np.isfinite(row["train_loss"]) for row in meta["history"])
+    # the weights are not an untrained network's: a fresh one with the same seed differs
+    fresh = cls(category, "lite", seed=0)
+    assert any(not torch.equal(a, b) for a, b in zip(net.state_dict().values(),
+                                                     fresh.state_dict().values()))
+
+
+def test_shipped_joint_models_use_the_joint_frame():
+    for category in ("chair", "mug"):
+        net, meta = load_pretrained("joints", category)
+        assert net.frame == "joint" and meta["frame"] == "joint"
+
+
+def test_unknown_or_missing_models_are_refused(tmp_path, monkeypatch):
+    with pytest.raises(ValueError, match="kind must be one of"):
+        load_pretrained("decoder", "chair")
+    with pytest.raises(ValueError, match="category must be one of"):
+        load_pretrained("joints", "table")
+    with pytest.raises(ValueError, match="config must be one of"):
+        load_pretrained("joints", "chair", "huge")
+    with pytest.raises(CheckpointError, match="no pretrained joints network for 'chair' \\(paper\\)"):
+        load_pretrained("joints", "chair", "paper")
+
+
+def test_a_shipped_file_for_another_category_is_refused(tmp_path):
+    wrong = tmp_path / "alignment_chair_lite.pt"
+    shutil.copy(pretrained_path("alignment", "mug"), wrong)
+    with pytest.raises(CheckpointError, match="category 'mug', expected 'chair'"):
+        load_checkpoint(wrong, kind="alignment", category="chair")
+    with pytest.raises(CheckpointError, match="kind 'alignment', expected 'joints'"):
+        load_checkpoint(wrong, kind="joints")
+
+
+def test_a_damaged_shipped_file_gives_a_clear_error(tmp_path):
+    data = pretrained_path("joints", "mug").read_bytes()
+    broken = tmp_path / "joints_mug_lite.pt"
+    broken.write_bytes(data[: len(data) // 2])
+    with pytest.raises(CheckpointError, match="corrupted or not a coalesce_lite checkpoint"):
+        load_checkpoint(broken)
+
+
+def test_export_strips_the_training_state(tmp_path, mugs):
+    from coalesce_lite.train import train_alignment
+    run = train_alignment(mugs, epochs=1, out=tmp_path / "run.pt", progress=False)
+    _, full = load_checkpoint(run.checkpoint)
+    assert "resume" in full
+    out = export_pretrained(run.checkpoint, tmp_path / "shipped.pt")
+    net, meta = load_checkpoint(out, kind="alignment", category="mug")
+    assert "resume" not in meta and meta["data_folder"] == full["data_folder"].rsplit("/", 1)[-1]
+    assert out.stat().st_size < run.checkpoint.stat().st_size
+    for a, b in zip(net.state_dict().values(), run.model.state_dict().values()):
+        assert torch.equal(a, b)
+    assert FOLDER.is_dir()
+
+
+def test_cli_export(tmp_path, mugs, capsys):
+    from coalesce_lite.cli import main
+    from coalesce_lite.train import train_alignment
+    run = train_alignment(mugs, epochs=1, out=tmp_path / "run.pt", progress=False)
+    assert main(["export", str(run.checkpoint), "--out", str(tmp_path / "x.pt")]) == 0
+    assert "x.pt" in capsys.readouterr().out
+    assert "resume" not in load_checkpoint(tmp_path / "x.pt")[1]
+    assert main(["export", str(tmp_path / "missing.pt"), "--out", str(tmp_path / "y.pt")]) == 2
+    assert "does not exist" in capsys.readouterr().err and not (tmp_path / "y.pt").exists()
+
+
+def test_shipped_training_times_are_within_the_budgets():
+    """benchmarks/training_times.py sums each shipped network's logged epoch times; none is over
+    its budget (measured 14.8 and 3.2 of 20 min for alignment, 40.3 and 49.9 of 90 for joints)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "training_times.py"
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, check=True).stdout
+    rows = [line for line in out.splitlines() if line.startswith("| alignment") or line.startswith("| joints")]
+    assert len(rows) == 4 and not any("(over)" in row for row in rows)
