@@ -5,7 +5,8 @@ import numpy as np
 import trimesh
 from data_gen.generate import check_seed
 
-__all__ = ["check_mesh", "check_labels", "check_tau", "check_seed", "check_points"]
+__all__ = ["check_mesh", "check_labels", "check_tau", "check_seed", "check_points",
+           "check_positive_int", "check_positive_float"]
 
 
 def check_mesh(mesh, name: str = "mesh") -> trimesh.Trimesh:
@@ -56,3 +57,23 @@ def check_points(points, name: str = "points") -> np.ndarray:
     if not np.all(np.isfinite(p)):
         raise ValueError(f"{name} contains NaN or infinite values")
     return p
+
+
+def check_positive_int(value, name: str, minimum: int = 1) -> int:
+    """``value`` as an int after checking it is an integer (not a bool) of at least ``minimum``."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) \
+            or value < minimum:
+        what = "a positive integer" if minimum == 1 else f"an integer >= {minimum}"
+        raise ValueError(f"{name} must be {what}, got {value!r}")
+    return int(value)
+
+
+def check_positive_float(value, name: str) -> float:
+    """``value`` as a float after checking it is a finite number above 0 (not a bool)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if isinstance(value, (bool, np.bool_)) or not np.isfinite(v) or v <= 0:
+        raise ValueError(f"{name} must be a positive number, got {value!r}")
+    return v

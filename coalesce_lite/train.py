@@ -65,7 +65,6 @@ from __future__ import annotations
 
 import csv
 import io
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -76,7 +75,7 @@ import torch
 from data_gen.io import atomic_write
 
 from . import losses
-from ._checks import check_seed
+from ._checks import check_positive_float, check_positive_int, check_seed
 from .checkpoint import CONFIGS, CheckpointError, check_device, read_checkpoint, save_checkpoint
 from .training_data import N_TARGET, REPEAT_BARS, AlignmentData, JointData, open_training_dataset
 
@@ -121,21 +120,7 @@ class TrainResult:
 
 # --------------------------------------------------------------------------- checks
 
-def _positive_int(value, name: str, minimum: int = 1) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) \
-            or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
-
-
-def _positive_float(value, name: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if isinstance(value, bool) or not math.isfinite(v) or v <= 0:
-        raise ValueError(f"{name} must be a positive number, got {value!r}")
-    return v
+_positive_int, _positive_float = check_positive_int, check_positive_float
 
 
 def _check_common(config, batch_size, seed, device):

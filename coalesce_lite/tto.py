@@ -74,7 +74,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ._checks import check_seed
+from ._checks import check_positive_float, check_positive_int, check_seed
 
 __all__ = ["N_MATCH", "ROUNDS", "LR_TRANSFORM", "LR_DECODER", "BETAS", "LAMBDA", "TTOResult",
            "match_points_from_parts", "tto_objective", "test_time_optimize"]
@@ -94,20 +94,7 @@ LAMBDA = 0.005
 
 # ----------------------------------------------------------------------------- checks
 
-def _positive_int(value, name: str) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
-
-
-def _positive_float(value, name: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not np.isfinite(v) or v <= 0:
-        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
-    return v
+_positive_int, _positive_float = check_positive_int, check_positive_float
 
 
 def _check_betas(betas) -> tuple:

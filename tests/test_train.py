@@ -212,7 +212,7 @@ def test_pretraining_learns(mugs):
 
 @pytest.mark.parametrize("kwargs, message", [
     (dict(config="huge"), "config must be one of"),
-    (dict(epochs=0), "epochs must be an integer >= 1"),
+    (dict(epochs=0), "epochs must be a positive integer"),
     (dict(batch_size=0), "batch_size must be"),
     (dict(lr=-1.0), "lr must be a positive number"),
     (dict(seed=-3), "seed"),
