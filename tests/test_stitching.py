@@ -1,0 +1,174 @@
+"""Loop correspondence for Poisson stitching (coalesce_lite.stitching).
+
+Realistic joint meshes: the exact occupancy of the generated shape, sampled by
+the extraction stage on the joint region of its eroded part points (64^3 grid,
+voxel 1/64 = 0.0156) and polygonised by marching cubes, so the joint mesh is a
+different, coarser triangulation than the parts' (part-loop edges ~0.0013).
+Shapes from the test split (seed % 5 == 4).
+"""
+import numpy as np
+import pytest
+import trimesh
+
+import data_gen
+from coalesce_lite import boundary_loops, erode, erode_points
+from coalesce_lite.extraction import evaluate_field, extract_surface, joint_region
+from coalesce_lite.stitching import LoopMatch, _largest_cycle, loop_cost, match_loop, match_loops
+
+VOXEL = 1.0 / 64
+
+
+def _case(category, seed):
+    shape = data_gen.generate(category, seed)
+    parts = erode(shape.mesh, shape.face_labels, shape.part_names, tau=0.05)
+    pp = erode_points(shape.mesh, shape.face_labels, shape.part_names, seed=0)
+    region = joint_region(pp.points, pp.present, radius=0.1, resolution=64)
+    grid = evaluate_field(lambda p: shape.contains(p).astype(np.float32), 64, region=region)
+    joint = extract_surface(grid)
+    return parts, joint, match_loops(parts, joint)
+
+
+@pytest.fixture(scope="module", params=[("mug", 9), ("chair", 4)], ids=["mug9", "chair4"])
+def case(request):
+    return _case(*request.param)
+
+
+def _winding(part_index, n):
+    """How many times the part positions go round the part loop along the joint loop (+1: same way)."""
+    step = np.diff(np.concatenate([part_index, part_index[:1]]))
+    step = (step + n // 2) % n - n // 2
+    return step.sum() / n
+
+
+def test_every_loop_matched_closed_simple_close_same_direction(case):
+    parts, joint, result = case
+    expected = sum(len(loop) >= 7 for mesh in parts.values() for loop in boundary_loops(mesh))
+    assert result.warnings == [] and len(result.matched) == expected >= 6   # mug9: 6 loops, chair4: 20
+    for m in result.matched:
+        assert _closed_simple_same_way(joint, m)     # simple closed edge path, once round the same way
+        pv, jv = parts[m.part].vertices[m.part_loop], joint.vertices[m.joint_loop]
+        to_part = np.linalg.norm(jv[:, None] - pv[None], axis=2).min(axis=1)
+        to_joint = np.linalg.norm(pv[:, None] - jv[None], axis=2).min(axis=1)
+        # measured over both shapes: means <= 0.0081, maxima <= 0.015; bound one voxel (mean), 1.6 voxels (max)
+        assert to_part.mean() < VOXEL and to_joint.mean() < VOXEL
+        assert to_part.max() < 0.025 and to_joint.max() < 0.025
+        assert m.mean_distance < VOXEL                                       # measured <= 0.0100
+        assert m.coverage > 0.7                                              # measured >= 0.796 (legs: 8 joint vertices)
+        assert m.mean_distance <= m.mean_cost <= 3 * m.mean_distance       # D is 1 to 3 times ||p - q||
+
+
+def _closed_simple_same_way(joint, m):
+    loop = m.joint_loop
+    edges = {tuple(e) for e in np.sort(joint.edges_unique, axis=1).tolist()}
+    pairs = np.sort(np.stack([loop, np.roll(loop, -1)], axis=1), axis=1)
+    return (len(loop) >= 3 and len(set(loop.tolist())) == len(loop)
+            and all(tuple(p) in edges for p in pairs.tolist())
+            and _winding(m.part_index, len(m.part_loop)) == 1.0)
+
+
+def test_joint_from_the_shipped_network():
+    # held-out mug 9, joint extracted by the shipped network (weights may change: structural checks only;
+    # measured with the current weights: all 6 loops matched, mean distances 0.006-0.011)
+    from coalesce_lite.extraction import extract_joint
+    from coalesce_lite.pretrained import load_pretrained
+    shape = data_gen.generate("mug", 9)
+    parts = erode(shape.mesh, shape.face_labels, shape.part_names, tau=0.05)
+    pp = erode_points(shape.mesh, shape.face_labels, shape.part_names, seed=0)
+    net, _ = load_pretrained("joints", "mug")
+    joint, _ = extract_joint(net, pp.points, pp.normals, pp.present, resolution=64)
+    result = match_loops(parts, joint)
+    assert len(result.matched) >= 1 and len(result.warnings) == len(result.skipped)
+    for m in result.matched:
+        assert _closed_simple_same_way(joint, m) and m.mean_distance < 0.05
+
+
+def test_deterministic(case):
+    parts, joint, result = case
+    again = match_loops(parts, joint)
+    assert len(again.loops) == len(result.loops)
+    for a, b in zip(result.loops, again.loops):
+        assert np.array_equal(a.joint_loop, b.joint_loop) and np.array_equal(a.part_index, b.part_index)
+        assert a.reason == b.reason
+
+
+def test_loops_smaller_than_a_voxel_are_skipped_with_a_reason():
+    # mug 4's body has two slivers (36 and 38 vertices, 0.02 x 0.012 across, under one voxel) that the
+    # 64^3 joint cannot resolve; its four real loops and the handle's two are matched
+    parts, joint, result = _case("mug", 4)
+    small = [m for m in result.skipped if len(m.part_loop) >= 7]
+    assert sorted(len(m.part_loop) for m in small) == [36, 38]
+    assert all(np.ptp(parts["body"].vertices[m.part_loop], axis=0).max() < 0.03 for m in small)
+    assert all("no start point gave a closed loop" in m.reason for m in small)
+    assert len(result.warnings) == 2 and len(result.matched) == 6
+
+
+def test_far_loop_is_skipped_not_raised(case):
+    parts, joint, result = case
+    m = result.matched[0]
+    part = parts[m.part]
+    far = match_loop(part.vertices[m.part_loop] + [0.3, 0.0, 0.0], part.vertex_normals[m.part_loop], joint)
+    assert not far.matched and "max_distance" in far.reason and len(far.joint_loop) == 0
+    moved = part.copy()
+    moved.apply_translation([2.0, 0.0, 0.0])
+    out = match_loops({"far": moved}, joint)
+    assert out.matched == [] and len(out.warnings) == len(out.skipped) > 0
+    assert all(m.part == "far" and "max_distance" in m.reason for m in out.skipped if len(m.part_loop) >= 7)
+
+
+def test_exact_rim_of_a_cylinder():
+    cyl = trimesh.creation.cylinder(radius=0.1, height=0.2, sections=32)
+    t = np.linspace(0, 2 * np.pi, 96, endpoint=False)
+    circle = np.stack([0.1 * np.cos(t), 0.1 * np.sin(t), np.full_like(t, 0.1)], axis=1)
+    for direction in (1, -1):
+        m = match_loop(circle[::direction], np.tile([0.0, 0.0, 1.0], (96, 1)), cyl)
+        rim = cyl.vertices[m.joint_loop]
+        assert m.matched and len(m.joint_loop) == 32 and np.allclose(rim[:, 2], 0.1)
+        angle = np.unwrap(np.arctan2(rim[:, 1], rim[:, 0]))
+        assert np.sign(angle[-1] - angle[0]) == direction                    # follows the part loop's way
+        assert m.mean_distance < 0.1 * np.pi / 32 and m.coverage > 0.95
+
+
+def test_largest_sub_loop_of_a_crossing_walk():
+    # 0 1 2 3 1 4 5 (back to 0): the walk crosses itself at 1; sub-loops [1 2 3] and [0 1 4 5]
+    loop, index = _largest_cycle([0, 1, 2, 3, 1, 4, 5], [0, 1, 2, 3, 4, 5, 6])
+    assert loop == [0, 1, 4, 5] and index == [0, 4, 5, 6]
+    # a back-and-forth spur (0 1 0) has no cycle of three vertices
+    assert _largest_cycle([0, 1], [0, 1]) is None
+
+
+def test_loop_cost_weights_opposite_normals_three_times():
+    p = np.zeros(3)
+    assert loop_cost(p, [0, 0, 1], [0.5, 0, 0], [0, 0, 1]) == pytest.approx(0.5)
+    assert loop_cost(p, [0, 0, 1], [0.5, 0, 0], [0, 0, -1]) == pytest.approx(1.5)
+
+
+def test_bad_input_raises_naming_the_problem(case):
+    parts, joint, _ = case
+    name, part = next(iter(parts.items()))
+    loop = boundary_loops(part)[0]
+    v, n = part.vertices[loop], part.vertex_normals[loop]
+    with pytest.raises(ValueError, match="joint_mesh is empty"):
+        match_loop(v, n, trimesh.Trimesh())
+    nan = joint.copy()
+    nan.vertices[0] = np.nan
+    with pytest.raises(ValueError, match="joint_mesh has 1 vertices with NaN"):
+        match_loops(parts, nan)
+    with pytest.raises(ValueError, match="joint_mesh must be a trimesh.Trimesh"):
+        match_loop(v, n, joint.vertices)
+    with pytest.raises(ValueError, match="parts must be a dict"):
+        match_loops([part], joint)
+    with pytest.raises(ValueError, match="parts is empty"):
+        match_loops({}, joint)
+    with pytest.raises(ValueError, match=r"parts\['x'\] must be a trimesh.Trimesh"):
+        match_loops({"x": v}, joint)
+    with pytest.raises(ValueError, match="part_normals must have the shape"):
+        match_loop(v, n[:-1], joint)
+    with pytest.raises(ValueError, match="part_vertices or part_normals contain NaN"):
+        match_loop(np.where(np.arange(len(v))[:, None] == 0, np.nan, v), n, joint)
+    with pytest.raises(ValueError, match="starts must be a positive integer"):
+        match_loop(v, n, joint, starts=0)
+    with pytest.raises(ValueError, match="max_distance must be a positive number"):
+        match_loops(parts, joint, max_distance=-1)
+    with pytest.raises(ValueError, match="min_length must be a non-negative integer"):
+        match_loops(parts, joint, min_length=2.5)
+    assert isinstance(match_loop(v, n, joint), LoopMatch)
