@@ -1,15 +1,17 @@
 """Poisson mesh stitching of eroded parts and a synthesised joint (the paper's supplement).
 
-Stitching has four steps; this module holds the first so far:
+Stitching has four steps:
 
 1. **Loop correspondence** (:func:`match_loop`, :func:`match_loops`): for each
    directed boundary loop ``S`` of each eroded part, a closed edge path ``T``
    on the joint mesh that follows it.
-2. Cutting the joint mesh along the matched loops and removing the
-   components inside the parts (not written yet).
-3. Poisson (gradient-domain) blending of the joint towards the part loops
-   (not written yet).
-4. A ring of triangles between corresponding loops (not written yet).
+2. **Cutting** (:func:`cut_joint`): the joint mesh is split along the
+   matched joint loops and the side inside the parts is dropped (below).
+3. **Blending** (:func:`blend_joint`): a least-squares (Poisson) deformation
+   of the cut joint that keeps its edge vectors and pulls its loop vertices
+   onto the part loops; the parts are not changed.
+4. **Closing the seams** (:func:`ring_faces`, :func:`stitch`): a ring of
+   triangles between each part loop and its joint loop, giving one mesh.
 
 The distance between a part-loop point ``p`` and a joint vertex ``q`` is the
 supplement's
@@ -51,7 +53,8 @@ from scipy.spatial import cKDTree
 from ._checks import check_mesh, check_positive_float, check_positive_int
 from .erosion import boundary_loops
 
-__all__ = ["LoopMatch", "LoopMatching", "match_loop", "match_loops", "loop_cost"]
+__all__ = ["LoopMatch", "LoopMatching", "match_loop", "match_loops", "loop_cost",
+           "CutJoint", "cut_joint", "blend_joint", "ring_faces", "StitchResult", "stitch"]
 
 _EMPTY = np.zeros(0, dtype=np.int64)
 
@@ -200,6 +203,7 @@ class _Joint:
         self.neighbours = both[:, 1]
         self.edges = {(int(a), int(b)) for a, b in edges}
         used = np.unique(faces)
+        self.faces = faces
         self.used = used
         self.vertices = verts
         self.tree = cKDTree(verts[used])
@@ -449,3 +453,429 @@ def match_loops(parts, joint_mesh, *, min_length: int = 7, starts: int = 4,
             if not m.matched:
                 warnings.append(f"part {name!r}, loop {i} ({len(loop)} vertices) skipped: {m.reason}")
     return LoopMatching(loops, warnings)
+
+
+# ----------------------------------------------------------------------------- (ii) cutting
+
+@dataclass(frozen=True)
+class CutJoint:
+    """The joint mesh cut along its matched loops, with the side inside the parts removed.
+
+    Attributes
+    ----------
+    mesh : trimesh.Trimesh
+        The kept joint faces, unreferenced vertices dropped (``process=False``);
+        its open boundary is the kept loops.
+    loops : list of LoopMatch
+        The matches that were cut along, in matching order, with
+        ``joint_loop`` re-indexed into ``mesh.vertices``.
+    vertex_map : (V,) int64 array
+        For each vertex of the input joint mesh its index in ``mesh`` (-1
+        where removed; duplicates map like their lowest-index copy).
+    warnings : list of str
+        One line per matched loop that was not cut along, and why.
+    removed_faces : int
+        Number of (merged, non-degenerate) joint faces dropped.
+    """
+
+    mesh: trimesh.Trimesh
+    loops: list
+    vertex_map: np.ndarray
+    warnings: list
+    removed_faces: int
+
+
+def _half_edge_faces(faces: np.ndarray, n: int) -> dict:
+    """Directed edge ``a * n + b`` -> the (first) face holding the half-edge ``a -> b``."""
+    keys = np.concatenate([faces[:, 0] * n + faces[:, 1], faces[:, 1] * n + faces[:, 2],
+                           faces[:, 2] * n + faces[:, 0]])
+    owner = np.tile(np.arange(len(faces)), 3)
+    out = {}
+    for k, f in zip(keys.tolist(), owner.tolist()):
+        out.setdefault(k, f)
+    return out
+
+
+def _components(faces: np.ndarray, n: int, cut: set) -> np.ndarray:
+    """Face components where faces meet over an edge that is not in ``cut`` (sorted vertex pairs)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    owner = np.tile(np.arange(len(faces)), 3)
+    key = np.minimum(e[:, 0], e[:, 1]) * n + np.maximum(e[:, 0], e[:, 1])
+    if cut:
+        keep = ~np.isin(key, np.fromiter((a * n + b for a, b in cut), dtype=np.int64))
+        key, owner = key[keep], owner[keep]
+    order = np.argsort(key, kind="stable")
+    key, owner = key[order], owner[order]
+    same = key[1:] == key[:-1]
+    rows, cols = owner[:-1][same], owner[1:][same]
+    graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(faces), len(faces)))
+    return connected_components(graph, directed=False)[1]
+
+
+def _sides(loop: np.ndarray, half: dict, n: int):
+    """Faces left (inside the part: ``u -> v``) and right (kept: ``v -> u``) of a directed loop; None if open."""
+    inside, outside = [], []
+    for u, v in zip(loop.tolist(), np.roll(loop, -1).tolist()):
+        a, b = half.get(u * n + v), half.get(v * n + u)
+        if a is None or b is None:
+            return None
+        inside.append(a)
+        outside.append(b)
+    return inside, outside
+
+
+def cut_joint(joint_mesh, matching: LoopMatching) -> CutJoint:
+    """Cut the joint mesh along the matched loops and drop the side inside the parts.
+
+    A joint loop runs the same way as its part loop, and a part's faces lie
+    to the left of its loops (:func:`~coalesce_lite.erosion.boundary_loops`),
+    so the joint faces holding a loop's half-edges ``u -> v`` are on the
+    part's side (they overlap the part) and those holding ``v -> u`` close
+    the hole.  The faces are flood-filled over every edge that is not a loop
+    edge; a component reached from a ``v -> u`` face is kept, one reached
+    only from ``u -> v`` faces is removed, and one reached from no loop at
+    all (a stray piece, not connected to any seam) is removed too.
+
+    Loops are taken in matching order.  A loop sharing a vertex with an
+    earlier one, or with a loop edge lacking a face on one side, is skipped
+    with a warning; so is the latest loop whose two sides end up in the same
+    component (it does not separate the mesh), repeatedly, until no
+    component is on both sides.
+
+    Parameters
+    ----------
+    joint_mesh : trimesh.Trimesh
+        The joint mesh that ``matching`` was computed on.
+    matching : LoopMatching
+        From :func:`match_loops`.
+
+    Returns
+    -------
+    CutJoint
+
+    Raises
+    ------
+    ValueError
+        ``joint_mesh`` not a valid Trimesh, ``matching`` not a LoopMatching,
+        or a joint loop index outside the joint mesh.
+
+    Examples
+    --------
+    >>> cut = cut_joint(joint, match_loops(parts, joint))             # doctest: +SKIP
+    >>> len(cut.loops), cut.removed_faces                             # doctest: +SKIP
+    """
+    if not isinstance(matching, LoopMatching):
+        raise ValueError(f"matching must be a LoopMatching (from match_loops), got {type(matching).__name__}")
+    joint = _Joint(joint_mesh)
+    faces, n = joint.faces, len(joint.vertices)
+    half = _half_edge_faces(faces, n)
+    warnings, loops, sides, claimed = [], [], [], set()
+    for i, m in enumerate(matching.loops):
+        if not m.matched:
+            continue
+        loop = np.asarray(m.joint_loop, dtype=np.int64)
+        if loop.min() < 0 or loop.max() >= n:
+            raise ValueError(f"loop {i} of matching indexes joint vertices outside the joint mesh ({n} vertices)")
+        label = f"part {m.part!r}, loop {i}"
+        if claimed.intersection(loop.tolist()):
+            warnings.append(f"{label} not stitched: its joint loop shares vertices with an earlier loop")
+            continue
+        side = _sides(loop, half, n)
+        if side is None:
+            warnings.append(f"{label} not stitched: its joint loop runs along an open edge of the joint mesh")
+            continue
+        claimed.update(loop.tolist())
+        loops.append((i, m, loop))
+        sides.append(side)
+    while True:
+        cut = {(min(a, b), max(a, b)) for _, _, loop in loops
+               for a, b in zip(loop.tolist(), np.roll(loop, -1).tolist())}
+        comp = _components(faces, n, cut)
+        inner = [set(comp[s[0]].tolist()) for s in sides]
+        outer = [set(comp[s[1]].tolist()) for s in sides]
+        all_out = set().union(*outer) if outer else set()
+        all_in = set().union(*inner) if inner else set()
+        both = all_in & all_out
+        if not both:
+            break
+        bad = max(k for k in range(len(loops)) if (inner[k] | outer[k]) & both)
+        i, m, _ = loops.pop(bad)
+        sides.pop(bad)
+        warnings.append(f"part {m.part!r}, loop {i} not stitched: cutting along it does not separate the "
+                        "joint mesh (both sides stay connected)")
+    keep_faces = np.isin(comp, np.fromiter(all_out, dtype=np.int64)) if loops else np.zeros(len(faces), bool)
+    kept = faces[keep_faces]
+    vertex_map = np.full(len(joint.vertices), -1, dtype=np.int64)
+    used = np.unique(kept)
+    vertex_map[used] = np.arange(len(used))
+    # duplicates of a vertex map like the copy they were merged onto
+    _, first, inverse = np.unique(joint.vertices, axis=0, return_index=True, return_inverse=True)
+    vertex_map = vertex_map[first[inverse.reshape(-1)]]
+    mesh = trimesh.Trimesh(joint.vertices[used], vertex_map[kept], process=False)
+    out = [LoopMatch(vertex_map[loop], m.part_index, m.mean_cost, m.mean_distance, m.coverage, m.start,
+                     None, m.part, m.part_loop) for _, m, loop in loops]
+    return CutJoint(mesh, out, vertex_map, warnings, int(len(faces) - len(kept)))
+
+
+# ----------------------------------------------------------------------------- (iii) blending
+
+def _loop_targets(loops: list, parts: dict):
+    """Joint loop vertices and the part-loop points they are tied to (the vertex each was following)."""
+    idx = np.concatenate([m.joint_loop for m in loops])
+    target = np.concatenate([np.asarray(parts[m.part].vertices, dtype=np.float64)[m.part_loop[m.part_index]]
+                             for m in loops])
+    return idx, target
+
+
+def blend_joint(cut: CutJoint, parts: dict, *, weight: float = 10.0) -> trimesh.Trimesh:
+    """Poisson (gradient-domain) blending of the cut joint onto the part loops (Yu et al. 2004).
+
+    Per coordinate, the least-squares solution of one equation per joint
+    edge, ``x_i - x_j = v_i - v_j`` (keep the original edge vectors), and one
+    soft constraint of weight ``weight`` per loop vertex, ``x_k = p_k``, the
+    part-loop vertex it corresponds to (``part_loop[part_index]``); a
+    1e-8-weighted pull to the original positions keeps the normal equations
+    non-singular.  Solved with a sparse LU of the normal equations.  The
+    part meshes are not changed.
+
+    Parameters
+    ----------
+    cut : CutJoint
+        From :func:`cut_joint`.
+    parts : dict of str to trimesh.Trimesh
+        The parts the loops were matched on.
+    weight : float, default 10.0
+        Weight of the position constraints (the authors use about 10).
+
+    Returns
+    -------
+    trimesh.Trimesh
+        ``cut.mesh`` with moved vertices (same faces, ``process=False``).
+
+    Raises
+    ------
+    ValueError
+        ``cut`` not a CutJoint, a part of a loop missing from ``parts``,
+        ``weight`` not a positive number.
+
+    Examples
+    --------
+    >>> blended = blend_joint(cut_joint(joint, matching), parts)      # doctest: +SKIP
+    """
+    from scipy.sparse import coo_matrix, identity
+    from scipy.sparse.linalg import splu
+    if not isinstance(cut, CutJoint):
+        raise ValueError(f"cut must be a CutJoint (from cut_joint), got {type(cut).__name__}")
+    weight = check_positive_float(weight, "weight")
+    missing = sorted({m.part for m in cut.loops} - set(parts))
+    if missing:
+        raise ValueError(f"parts has no part named {missing[0]!r} that a cut loop belongs to")
+    verts = np.asarray(cut.mesh.vertices, dtype=np.float64)
+    if not cut.loops or len(cut.mesh.faces) == 0:
+        return cut.mesh.copy()
+    edges = np.asarray(cut.mesh.edges_unique, dtype=np.int64)
+    idx, target = _loop_targets(cut.loops, parts)
+    n, e, c = len(verts), len(edges), len(idx)
+    rows = np.concatenate([np.arange(e), np.arange(e), e + np.arange(c)])
+    cols = np.concatenate([edges[:, 0], edges[:, 1], idx])
+    vals = np.concatenate([np.ones(e), -np.ones(e), np.full(c, weight)])
+    a = coo_matrix((vals, (rows, cols)), shape=(e + c, n)).tocsr()
+    rhs = np.concatenate([verts[edges[:, 0]] - verts[edges[:, 1]], weight * target])
+    eps = 1e-8
+    lu = splu((a.T @ a + eps * identity(n)).tocsc())
+    moved = lu.solve(np.asarray(a.T @ rhs + eps * verts))
+    return trimesh.Trimesh(moved, np.asarray(cut.mesh.faces), process=False)
+
+
+# ----------------------------------------------------------------------------- (iv) the ring
+
+def ring_faces(part_loop, joint_loop, part_index) -> np.ndarray:
+    """Triangles closing the gap between a part loop and its joint loop.
+
+    Both loops run the same way; the part lies to their left and the cut
+    joint to their right (:func:`cut_joint`), so every ring triangle holds a
+    part-loop edge reversed (``P[j+1] -> P[j]``) or a joint-loop edge forward
+    (``J[k] -> J[k+1]``), consistently with both.  The two loops are merged
+    by the part position each joint vertex follows (``part_index``): the
+    ring starts at the rung ``J[0] - P[part_index[0]]`` and advances along
+    the part until it reaches the next joint vertex's position, then one
+    step along the joint.  ``L + K`` triangles.
+
+    Parameters
+    ----------
+    part_loop : (L,) array_like of int
+        Part-loop vertex indices (into the combined mesh).
+    joint_loop : (K,) array_like of int
+        Joint-loop vertex indices (into the combined mesh), K >= 1.
+    part_index : (K,) array_like of int
+        For each joint vertex its position in ``part_loop`` (increasing
+        cyclically, once round).
+
+    Returns
+    -------
+    (L + K, 3) int64 array
+
+    Raises
+    ------
+    ValueError
+        Empty loops, or ``part_index`` not of the joint loop's length or out of range.
+
+    Examples
+    --------
+    >>> ring_faces([0, 1, 2, 3], [10, 11], [0, 2]).tolist()
+    [[1, 0, 10], [2, 1, 10], [2, 10, 11], [3, 2, 11], [0, 3, 11], [0, 11, 10]]
+    """
+    p = np.asarray(part_loop, dtype=np.int64).reshape(-1)
+    q = np.asarray(joint_loop, dtype=np.int64).reshape(-1)
+    t = np.asarray(part_index, dtype=np.int64).reshape(-1)
+    n_p, n_q = len(p), len(q)
+    if n_p < 1 or n_q < 1:
+        raise ValueError(f"part_loop and joint_loop must not be empty, got {n_p} and {n_q} vertices")
+    if len(t) != n_q or t.min() < 0 or t.max() >= n_p:
+        raise ValueError(f"part_index must have {n_q} entries in [0, {n_p}), got {len(t)}")
+    step = np.diff(t) % n_p
+    pos = np.minimum(np.concatenate([[0], np.cumsum(step), [n_p]]), n_p)   # joint k follows part t[0] + pos[k]
+    out, j, k = [], 0, 0
+    while j < n_p or k < n_q:
+        if k == n_q or (j < n_p and j < pos[k + 1]):
+            out.append((p[(t[0] + j + 1) % n_p], p[(t[0] + j) % n_p], q[k % n_q]))
+            j += 1
+        else:
+            out.append((p[(t[0] + j) % n_p], q[k % n_q], q[(k + 1) % n_q]))
+            k += 1
+    return np.asarray(out, dtype=np.int64)
+
+
+# ----------------------------------------------------------------------------- all four steps
+
+@dataclass(frozen=True)
+class StitchResult:
+    """Parts and joint stitched into one mesh.
+
+    Attributes
+    ----------
+    mesh : trimesh.Trimesh
+        Parts (unchanged, in ``parts`` order), the blended joint and the seam
+        rings, in that vertex order (``process=False``).
+    joint_mesh : trimesh.Trimesh
+        The joint after cutting and blending (the input joint unchanged on
+        a fallback).
+    matching : LoopMatching
+        The loop correspondence used.
+    warnings : list of str
+        Skipped loops and fallbacks, one line each.
+    watertight : bool
+        ``mesh`` is watertight and consistently wound (every edge in exactly
+        two faces, opposite ways).
+    stats : dict
+        ``loops`` (part loops), ``matched``, ``stitched`` (loops closed by a
+        ring), ``removed_faces``, ``ring_faces``, ``loop_distance_before`` and
+        ``loop_distance_after`` (mean distance of the stitched joint-loop
+        vertices to their part-loop vertices before/after blending, NaN when
+        none), ``boundary_edges`` (edges of ``mesh`` in one face),
+        ``fallback`` (True when the joint was left unstitched).
+    """
+
+    mesh: trimesh.Trimesh
+    joint_mesh: trimesh.Trimesh
+    matching: LoopMatching
+    warnings: list
+    watertight: bool
+    stats: dict
+
+
+def _closed(mesh: trimesh.Trimesh) -> tuple:
+    e = np.sort(np.asarray(mesh.edges, dtype=np.int64), axis=1)
+    if len(e) == 0:
+        return False, 0
+    _, counts = np.unique(e, axis=0, return_counts=True)
+    directed = np.unique(np.asarray(mesh.edges, dtype=np.int64), axis=0)
+    ok = bool(np.all(counts == 2) and len(directed) == len(e))
+    return ok, int(np.sum(counts == 1))
+
+
+def _combine(parts: dict, joint: trimesh.Trimesh, rings=()):
+    verts = [np.asarray(m.vertices, dtype=np.float64) for m in parts.values()] + [joint.vertices]
+    offsets = np.cumsum([0] + [len(v) for v in verts])
+    faces = [np.asarray(m.faces, dtype=np.int64) + o for m, o in zip(list(parts.values()) + [joint], offsets)]
+    return np.concatenate(verts), np.concatenate(faces + list(rings)), offsets
+
+
+def stitch(parts, joint_mesh, *, matching: LoopMatching | None = None, weight: float = 10.0,
+           min_length: int = 7, starts: int = 4, max_distance: float = 0.05) -> StitchResult:
+    """Stitch eroded parts and their synthesised joint into one mesh (all four steps).
+
+    :func:`match_loops` (unless ``matching`` is given), :func:`cut_joint`,
+    :func:`blend_joint`, then a :func:`ring_faces` ring per cut loop.  Part
+    loops without a match stay open (and are named in ``warnings``).  If a
+    step fails on the geometry, or no loop can be cut along, the joint is
+    kept as it came, unstitched, next to the parts, and ``warnings`` says so.
+
+    Parameters
+    ----------
+    parts : dict of str to trimesh.Trimesh
+        Eroded parts, placed where they are assembled.
+    joint_mesh : trimesh.Trimesh
+        The synthesised joint, outward normals.
+    matching : LoopMatching, optional
+        A correspondence already computed on these meshes.
+    weight : float, default 10.0
+        See :func:`blend_joint`.
+    min_length, starts, max_distance
+        See :func:`match_loops`.
+
+    Returns
+    -------
+    StitchResult
+
+    Raises
+    ------
+    ValueError
+        Bad input only (as :func:`match_loops`, plus ``weight`` and ``matching``).
+
+    Examples
+    --------
+    >>> result = stitch(parts, joint)                                 # doctest: +SKIP
+    >>> result.watertight, result.warnings                            # doctest: +SKIP
+    """
+    weight = check_positive_float(weight, "weight")
+    if matching is None:
+        matching = match_loops(parts, joint_mesh, min_length=min_length, starts=starts,
+                               max_distance=max_distance)
+    elif not isinstance(matching, LoopMatching):
+        raise ValueError(f"matching must be a LoopMatching (from match_loops), got {type(matching).__name__}")
+    else:
+        _Joint(joint_mesh)                       # validates the joint mesh
+    warnings = list(matching.warnings)
+    stats = {"loops": len(matching.loops), "matched": len(matching.matched), "stitched": 0,
+             "removed_faces": 0, "ring_faces": 0, "loop_distance_before": float("nan"),
+             "loop_distance_after": float("nan"), "boundary_edges": 0, "fallback": False}
+    try:
+        cut = cut_joint(joint_mesh, matching)
+        warnings.extend(cut.warnings)
+        if not cut.loops:
+            raise RuntimeError("no matched loop could be cut along")
+        blended = blend_joint(cut, parts, weight=weight)
+        idx, target = _loop_targets(cut.loops, parts)
+        before = np.linalg.norm(np.asarray(cut.mesh.vertices)[idx] - target, axis=1).mean()
+        after = np.linalg.norm(np.asarray(blended.vertices)[idx] - target, axis=1).mean()
+        offsets = dict(zip(parts, np.cumsum([0] + [len(m.vertices) for m in parts.values()])))
+        joint_offset = sum(len(m.vertices) for m in parts.values())
+        rings = [ring_faces(m.part_loop + offsets[m.part], m.joint_loop + joint_offset, m.part_index)
+                 for m in cut.loops]
+        verts, faces, _ = _combine(parts, blended, rings)
+        stats.update(stitched=len(cut.loops), removed_faces=cut.removed_faces,
+                     ring_faces=int(sum(len(r) for r in rings)),
+                     loop_distance_before=float(before), loop_distance_after=float(after))
+        joint_out = blended
+    except Exception as err:  # noqa: BLE001 - stitching trouble is a warning, never a crash
+        warnings.append(f"stitching fell back to the unstitched joint: {err}")
+        verts, faces, _ = _combine(parts, joint_mesh)
+        stats.update(stitched=0, fallback=True)
+        joint_out = joint_mesh
+    mesh = trimesh.Trimesh(verts, faces, process=False)
+    watertight, open_edges = _closed(mesh)
+    stats["boundary_edges"] = open_edges
+    return StitchResult(mesh, joint_out, matching, warnings, watertight, stats)

@@ -6,19 +6,25 @@ voxel 1/64 = 0.0156) and polygonised by marching cubes, so the joint mesh is a
 different, coarser triangulation than the parts' (part-loop edges ~0.0013).
 Shapes from the test split (seed % 5 == 4).
 """
+import functools
+
 import numpy as np
 import pytest
 import trimesh
+from scipy.spatial import cKDTree
 
 import data_gen
 from coalesce_lite import boundary_loops, erode, erode_points
 from coalesce_lite.extraction import evaluate_field, extract_surface, joint_region
-from coalesce_lite.stitching import LoopMatch, _largest_cycle, loop_cost, match_loop, match_loops
+from coalesce_lite.stitching import (LoopMatch, LoopMatching, _largest_cycle, blend_joint, cut_joint,
+                                     loop_cost, match_loop, match_loops, ring_faces, stitch)
 
 VOXEL = 1.0 / 64
 
 
+@functools.lru_cache(maxsize=None)
 def _case(category, seed):
+    """Parts, joint and matching of one shape (cached: tests copy a mesh before changing it)."""
     shape = data_gen.generate(category, seed)
     parts = erode(shape.mesh, shape.face_labels, shape.part_names, tau=0.05)
     pp = erode_points(shape.mesh, shape.face_labels, shape.part_names, seed=0)
@@ -66,9 +72,9 @@ def _closed_simple_same_way(joint, m):
             and _winding(m.part_index, len(m.part_loop)) == 1.0)
 
 
-def test_joint_from_the_shipped_network():
-    # held-out mug 9, joint extracted by the shipped network (weights may change: structural checks only;
-    # measured with the current weights: all 6 loops matched, mean distances 0.006-0.011)
+@pytest.fixture(scope="module")
+def shipped_mug_joint():
+    """Held-out mug 9's eroded parts and the joint the shipped network extracts for them (64^3)."""
     from coalesce_lite.extraction import extract_joint
     from coalesce_lite.pretrained import load_pretrained
     shape = data_gen.generate("mug", 9)
@@ -76,6 +82,13 @@ def test_joint_from_the_shipped_network():
     pp = erode_points(shape.mesh, shape.face_labels, shape.part_names, seed=0)
     net, _ = load_pretrained("joints", "mug")
     joint, _ = extract_joint(net, pp.points, pp.normals, pp.present, resolution=64)
+    return parts, joint
+
+
+def test_joint_from_the_shipped_network(shipped_mug_joint):
+    # weights may change: structural checks only; measured with the current weights: all 6 loops
+    # matched, mean distances 0.006-0.011
+    parts, joint = shipped_mug_joint
     result = match_loops(parts, joint)
     assert len(result.matched) >= 1 and len(result.warnings) == len(result.skipped)
     for m in result.matched:
@@ -172,3 +185,131 @@ def test_bad_input_raises_naming_the_problem(case):
     with pytest.raises(ValueError, match="min_length must be a non-negative integer"):
         match_loops(parts, joint, min_length=2.5)
     assert isinstance(match_loop(v, n, joint), LoopMatch)
+
+
+# ----------------------------------------------------------------------------- steps (ii)-(iv)
+
+
+
+def _overlap_fraction(vertices, parts, loops):
+    """Joint vertices lying on a part (within half a voxel of a part vertex) but > 2 voxels from every loop."""
+    pv = np.concatenate([p.vertices for p in parts.values()])
+    lv = np.concatenate([parts[m.part].vertices[m.part_loop] for m in loops])
+    on_part = cKDTree(pv).query(vertices)[0] < VOXEL / 2
+    far_from_loop = cKDTree(lv).query(vertices)[0] > 2 * VOXEL
+    return float(np.mean(on_part & far_from_loop))
+
+
+def test_cut_removes_the_side_inside_the_parts(case):
+    parts, joint, result = case
+    cut = cut_joint(joint, result)
+    assert cut.warnings == [] and len(cut.loops) == len(result.matched)
+    # measured: 7.9% (mug9) / 5.5% (chair4) of the input joint's vertices overlap a part away from the seams,
+    # 0.0% of the kept ones; bounds 3% and 0.5%
+    assert _overlap_fraction(joint.vertices, parts, cut.loops) > 0.03
+    assert _overlap_fraction(cut.mesh.vertices, parts, cut.loops) < 0.005
+    assert 0 < len(cut.mesh.faces) < 0.5 * len(joint.faces)        # measured 7% / 30% kept
+    # the kept joint's open boundary is exactly the cut loops
+    edges = np.sort(np.asarray(cut.mesh.edges), axis=1)
+    uniq, counts = np.unique(edges, axis=0, return_counts=True)
+    loop_edges = {tuple(sorted(e)) for m in cut.loops for e in zip(m.joint_loop, np.roll(m.joint_loop, -1))}
+    assert {tuple(e) for e in uniq[counts == 1].tolist()} == loop_edges and np.all(counts <= 2)
+
+
+def test_blending_meets_the_part_loops_and_keeps_the_shape(case):
+    parts, joint, result = case
+    cut = cut_joint(joint, result)
+    blended = blend_joint(cut, parts)
+    idx = np.concatenate([m.joint_loop for m in cut.loops])
+    target = np.concatenate([parts[m.part].vertices[m.part_loop[m.part_index]] for m in cut.loops])
+    before = np.linalg.norm(cut.mesh.vertices[idx] - target, axis=1).mean()
+    after = np.linalg.norm(blended.vertices[idx] - target, axis=1).mean()
+    assert before > 0.004 and after < 0.001                 # measured 0.0080-0.0090 -> 0.00022 (both shapes)
+    # edges away from the loops keep their vectors: median change measured 0.097 (mug 9) and 0.101
+    # (chair 4) of the edge length; bound 0.15
+    on_loop = np.zeros(len(blended.vertices), bool)
+    on_loop[idx] = True
+    e = np.asarray(cut.mesh.edges_unique)
+    inner = e[~on_loop[e].any(axis=1)]
+    v0 = cut.mesh.vertices[inner[:, 0]] - cut.mesh.vertices[inner[:, 1]]
+    v1 = blended.vertices[inner[:, 0]] - blended.vertices[inner[:, 1]]
+    change = np.linalg.norm(v1 - v0, axis=1) / np.linalg.norm(v0, axis=1)
+    assert len(inner) > 0 and np.median(change) < 0.15
+
+
+def test_stitch_closes_every_seam(case):
+    parts, joint, result = case
+    out = stitch(parts, joint, matching=result)
+    assert out.warnings == [] and not out.stats["fallback"]
+    assert out.stats["stitched"] == len(result.matched) and out.stats["boundary_edges"] == 0 and out.watertight
+    assert out.mesh.is_watertight and out.mesh.is_winding_consistent          # trimesh agrees
+    n = sum(len(p.vertices) for p in parts.values())
+    assert np.array_equal(out.mesh.vertices[:n], np.concatenate([p.vertices for p in parts.values()]))
+    assert out.stats["loop_distance_after"] < 0.001 < out.stats["loop_distance_before"]
+
+
+def test_watertight_fraction_on_held_out_shapes():
+    # 5 mugs and 5 chairs of the test split: measured 5/10 watertight and consistently wound (mugs 9, 14;
+    # chairs 4, 19, 24); the others keep small unmatched part loops open (mugs 4, 19, 24: loops under a
+    # voxel; chair 14: a 6-vertex loop) or lose loops to the overlap/separation checks (chair 9).
+    closed = []
+    for category in ("mug", "chair"):
+        for seed in (4, 9, 14, 19, 24):
+            parts, joint, result = _case(category, seed)
+            out = stitch(parts, joint, matching=result)
+            assert not out.stats["fallback"] and out.stats["stitched"] >= 1
+            assert out.watertight == (out.stats["boundary_edges"] == 0 and out.mesh.is_winding_consistent)
+            closed.append(out.watertight)
+    assert np.mean(closed) >= 0.4
+
+
+def test_hard_cases_warn_instead_of_raising(case):
+    parts, joint, result = case
+    first = result.matched[0]
+    twice = LoopMatching(result.loops + [first], [])            # a loop claiming vertices already cut along
+    out = stitch(parts, joint, matching=twice)
+    assert any("shares vertices with an earlier loop" in w for w in out.warnings)
+    assert out.stats["stitched"] == len(result.matched)
+    moved = {name: p.copy() for name, p in parts.items()}
+    for p in moved.values():
+        p.apply_translation([2.0, 0.0, 0.0])
+    far = stitch(moved, joint)                                    # nothing matches: unstitched joint kept
+    assert far.stats["fallback"] and far.stats["stitched"] == 0 and not far.watertight
+    assert any("fell back to the unstitched joint" in w for w in far.warnings)
+    assert len(far.mesh.faces) == sum(len(p.faces) for p in parts.values()) + len(joint.faces)
+    with pytest.raises(ValueError, match="matching must be a LoopMatching"):
+        stitch(parts, joint, matching=[])
+    with pytest.raises(ValueError, match="weight must be a positive number"):
+        stitch(parts, joint, weight=0)
+    with pytest.raises(ValueError, match="parts is empty"):
+        stitch({}, joint)
+
+
+def test_stitch_deterministic(case):
+    parts, joint, result = case
+    a, b = stitch(parts, joint), stitch(parts, joint)
+    assert np.array_equal(a.mesh.vertices, b.mesh.vertices) and np.array_equal(a.mesh.faces, b.mesh.faces)
+    assert a.warnings == b.warnings and a.stats == b.stats
+
+
+def test_stitch_joint_from_the_shipped_network(shipped_mug_joint):
+    # structural only (weights may change); measured with the current weights on mug 9: all 6 loops
+    # stitched, loop distance 0.0090 -> 0.00024, 0 boundary edges, watertight
+    parts, joint = shipped_mug_joint
+    out = stitch(parts, joint)
+    assert isinstance(out.warnings, list) and out.stats["stitched"] + out.stats["fallback"] >= 1
+    if out.stats["stitched"]:
+        assert out.stats["loop_distance_after"] < out.stats["loop_distance_before"]
+        assert out.stats["boundary_edges"] < sum(len(m.part_loop) for m in out.matching.loops)
+
+
+def test_ring_faces_zip_two_loops_consistently():
+    faces = ring_faces([0, 1, 2, 3], [10, 11], [0, 2])
+    assert faces.tolist() == [[1, 0, 10], [2, 1, 10], [2, 10, 11], [3, 2, 11], [0, 3, 11], [0, 11, 10]]
+    directed = {(a, b) for f in faces.tolist() for a, b in zip(f, f[1:] + f[:1])}
+    part_edges = [(0, 1), (1, 2), (2, 3), (3, 0)]
+    assert len(directed) == 18                                 # no directed edge twice
+    assert all((b, a) in directed and (a, b) not in directed for a, b in part_edges)   # part edges reversed
+    assert (10, 11) in directed and (11, 10) in directed       # joint loop 10 -> 11 -> 10 forward
+    with pytest.raises(ValueError, match="part_index must have 2 entries"):
+        ring_faces([0, 1, 2], [10, 11], [0])
