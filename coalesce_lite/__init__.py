@@ -21,6 +21,7 @@ Assembly (imported on demand; in progress)
 tto        : test-time optimisation of part transforms and decoder (paper 3.3)
 extraction : coarse-to-fine field evaluation and marching cubes (paper 3.4)
 stitching  : Poisson stitching: loop matching, cutting, blending, the closing ring
+assembly   : ``assemble(parts, category)``: align, synthesise, optimise, extract, stitch
 """
 from .surface import SurfaceSamples, sample_surface, segmentation_boundary, boundary_distance
 from .erosion import PartPoints, erode, erode_points, boundary_loops

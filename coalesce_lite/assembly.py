@@ -1,0 +1,426 @@
+"""The public entry point: eroded parts in, one assembled mesh out (paper 3.1-3.4 and the supplement).
+
+:func:`assemble` chains the stages of the library for one input:
+
+1. **check** the input (see *Bad input* below);
+2. **sample** 2048 surface points per part (:func:`part_points`), sorted by
+   distance to the part's open boundary, so that the first 512 are the ones
+   nearest the joint, as :func:`coalesce_lite.erosion.erode_points` sorts
+   them for the networks (there the distance is to the segmentation
+   boundary, which lies ``tau`` beyond the cut: the same order);
+3. **align** (``align=True``): normalise every part on its own
+   (:func:`coalesce_lite.nn.alignment.normalize_parts`) and place it with the
+   alignment network; the predicted scale and translation are applied to the
+   part mesh too. With ``align=False`` the parts keep the placement they were
+   given (the paper's ground-truth-aligned protocol);
+4. **raw joint**: the joint network's joint for the placed parts
+   (:func:`coalesce_lite.extraction.extract_joint`);
+5. **optimise** (``tto_rounds > 0``): test-time optimisation of the part
+   transforms and the decoder (:func:`coalesce_lite.tto.test_time_optimize`,
+   on a copy of the network), the part meshes follow their points;
+6. **optimised joint**: extraction with the optimised network;
+7. **stitch** the part meshes and the joint into one mesh
+   (:func:`coalesce_lite.stitching.stitch`).
+
+Everything a notebook shows is kept in :class:`Assembly`: the stages, the
+per-part transforms (alignment and TTO composed), the wall time of every
+stage and the warnings. Same input and seed, same output.
+
+Conventions
+-----------
+- A part's transform maps its input mesh to its assembled place:
+  ``assembled = input * scale + translation`` (uniform scale).
+- Threads: unless the environment variable ``OMP_NUM_THREADS`` is set (the
+  caller's choice), torch runs with one thread inside :func:`assemble` and the
+  previous count is restored on return. On this shared 2-core machine one
+  thread is as fast as two at best and much faster when the other core is busy
+  (``tests/conftest.py``), and one thread keeps results bit-identical.
+- Bad input raises ValueError naming the problem: ``parts`` not a non-empty
+  mapping, a part name the category does not have, a value that is not a
+  ``trimesh.Trimesh``, a mesh without faces, NaN or infinite vertices, a part
+  whose bounding box has zero size. Size and position: with ``align=True``
+  every part is normalised before the alignment network places it, so any
+  size and any position are accepted (a part a thousand times too large or
+  far away is placed like the same part at the right size). With
+  ``align=False`` the parts must already lie in the normalised frame the
+  networks know (the object inside [-0.5, 0.5]^3): a part with a vertex
+  outside [-1, 1]^3 is refused.
+- Stitching trouble (unmatched loops, a fallback to the unstitched joint), an
+  empty joint and skipped steps are warnings in :attr:`Assembly.warnings`,
+  never exceptions.
+
+>>> import data_gen
+>>> from coalesce_lite import erode
+>>> mug = data_gen.generate("mug", 4)                                  # a held-out mug
+>>> parts = erode(mug.mesh, mug.face_labels, mug.part_names)
+>>> result = assemble(parts, "mug", align=False, tto_rounds=2, resolution=64)   # doctest: +SKIP
+>>> sorted(result.timings)                                             # doctest: +SKIP
+['align', 'check', 'optimized_joint', 'raw_joint', 'sample', 'stitch', 'tto']
+"""
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+
+from ._checks import check_seed
+from .erosion import boundary_loops
+from .surface import boundary_distance
+
+__all__ = ["Assembly", "assemble", "part_points", "N_POINTS", "N_LOCAL", "MAX_COORDINATE"]
+
+#: Points per part fed to the networks, and the local-branch prefix (nearest the joint).
+N_POINTS = 2048
+N_LOCAL = 512
+#: With ``align=False``, every vertex must lie inside [-MAX_COORDINATE, MAX_COORDINATE]^3.
+MAX_COORDINATE = 1.0
+#: The stages timed, in order.
+STAGES = ("check", "sample", "align", "raw_joint", "tto", "optimized_joint", "stitch")
+
+
+@dataclass
+class Assembly:
+    """What :func:`assemble` returns.
+
+    Attributes
+    ----------
+    mesh : trimesh.Trimesh
+        The final mesh: the placed parts, the stitched joint and the seam rings
+        (or the parts and the unstitched joint when stitching fell back).
+    joint_mesh : trimesh.Trimesh
+        The joint as it went into ``mesh`` (cut and blended when stitched; may be empty).
+    transforms : dict of str to dict
+        Per present part ``{"scale": float, "translation": (3,) float64}``, alignment and
+        test-time optimisation composed: ``assembled = input * scale + translation``.
+    stages : dict
+        ``"aligned"``: dict of part name to the placed part mesh (before TTO);
+        ``"raw_joint"``: the joint of the network before TTO;
+        ``"optimized_joint"``: the joint after TTO (the raw joint when TTO was skipped);
+        ``"stitched"``: the stitched mesh (``mesh``).
+    timings : dict of str to float
+        Wall seconds of every stage: "check", "sample", "align", "raw_joint", "tto",
+        "optimized_joint", "stitch" (0.0 for a skipped one), and "total".
+    warnings : list of str
+        Skipped steps, an empty joint, stitching trouble; one line each.
+    parts : dict of str to trimesh.Trimesh
+        The part meshes in their final (assembled) placement.
+    tto : TTOResult or None
+        The test-time optimisation's result (objective history for plots), None when skipped.
+    stitch : StitchResult or None
+        The stitching's result (loop matching, statistics), None when there was no joint.
+    """
+
+    mesh: trimesh.Trimesh
+    joint_mesh: trimesh.Trimesh
+    transforms: dict
+    stages: dict
+    timings: dict
+    warnings: list
+    parts: dict = field(default_factory=dict)
+    tto: object = None
+    stitch: object = None
+
+
+# ----------------------------------------------------------------------------- checks
+
+def _check_category(category) -> tuple:
+    import data_gen
+    if category not in data_gen.CATEGORIES:
+        raise ValueError(f"category must be one of {list(data_gen.CATEGORIES)}, got {category!r}")
+    return tuple(data_gen.PART_NAMES[category])
+
+
+def _check_parts(parts, names: tuple, align: bool) -> dict:
+    if not isinstance(parts, Mapping):
+        raise ValueError(f"parts must be a dict of part name to trimesh.Trimesh, got {type(parts).__name__}")
+    if len(parts) == 0:
+        raise ValueError(f"parts is empty: give at least one of the parts {list(names)}")
+    unknown = [k for k in parts if k not in names]
+    if unknown:
+        raise ValueError(f"unknown part name(s) {unknown}: the category's parts are {list(names)}")
+    out = {}
+    for name in names:                                      # category order
+        if name not in parts:
+            continue
+        mesh = parts[name]
+        if not isinstance(mesh, trimesh.Trimesh):
+            raise ValueError(f"part {name!r} must be a trimesh.Trimesh, got {type(mesh).__name__}")
+        verts = np.asarray(mesh.vertices, dtype=np.float64)
+        faces = np.asarray(mesh.faces)
+        if len(faces) == 0 or len(verts) == 0:
+            raise ValueError(f"part {name!r} is empty: its mesh has no faces")
+        if not np.isfinite(verts).all():
+            bad = int((~np.isfinite(verts)).any(axis=1).sum())
+            raise ValueError(f"part {name!r} has {bad} vertices with NaN or infinite coordinates")
+        used = verts[np.unique(faces)]
+        if not np.linalg.norm(used.max(axis=0) - used.min(axis=0)) > 1e-9 or not mesh.area > 0:
+            raise ValueError(f"part {name!r} is degenerate: its faces have zero size")
+        if not align and np.abs(used).max() > MAX_COORDINATE:
+            raise ValueError(
+                f"part {name!r} reaches {np.abs(used).max():.3g} from the origin, outside the normalised "
+                f"frame [-{MAX_COORDINATE:g}, {MAX_COORDINATE:g}]^3 that align=False needs (the parts "
+                "of a normalised object lie in [-0.5, 0.5]^3); pass align=True to have it placed")
+        out[name] = trimesh.Trimesh(verts.copy(), faces.astype(np.int64).copy(), process=False)
+    return out
+
+
+def _check_model(model, category: str):
+    from .nn.alignment import AlignmentNet
+    from .nn.joint import JointSynthesisNet
+    from .pretrained import load_pretrained
+
+    if model is None:
+        return load_pretrained("alignment", category)[0], load_pretrained("joints", category)[0]
+    if not isinstance(model, (tuple, list)) or len(model) != 2:
+        raise ValueError("model must be None (the shipped networks) or a pair (alignment network, "
+                         f"joint network), got {type(model).__name__}")
+    alignment, joints = model
+    if not isinstance(alignment, AlignmentNet):
+        raise ValueError(f"model[0] must be an AlignmentNet, got {type(alignment).__name__}")
+    if not isinstance(joints, JointSynthesisNet):
+        raise ValueError(f"model[1] must be a JointSynthesisNet, got {type(joints).__name__}")
+    for what, net in (("alignment", alignment), ("joint", joints)):
+        if net.category != category:
+            raise ValueError(f"the {what} network is for category {net.category!r}, not {category!r}")
+    return alignment, joints
+
+
+def _check_count(value, name: str, minimum: int) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+@contextmanager
+def _threads():
+    """One torch thread unless OMP_NUM_THREADS says otherwise; the old count restored."""
+    import torch
+    old = torch.get_num_threads()
+    if "OMP_NUM_THREADS" not in os.environ:
+        torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
+# ----------------------------------------------------------------------------- points
+
+def part_points(mesh, n: int = N_POINTS, seed=0):
+    """Surface samples of one eroded part, sorted by distance to its open boundary.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        An eroded part (open along its cut, :func:`coalesce_lite.erosion.erode`).
+    n : int, default 2048
+    seed : int or sequence of int, passed to ``trimesh.sample.sample_surface``
+
+    Returns
+    -------
+    points : (n, 3) float32, ascending distance to the open boundary (first = nearest)
+    normals : (n, 3) float32, unit face normals of the samples
+    distance : (n,) float64, the distances (``inf`` when the mesh has no open boundary:
+        then the samples keep their drawing order)
+
+    Examples
+    --------
+    >>> box = trimesh.creation.box()
+    >>> open_box = trimesh.Trimesh(box.vertices, box.faces[2:], process=False)   # two faces removed
+    >>> p, nrm, d = part_points(open_box, 256)
+    >>> p.shape, bool(np.all(np.diff(d) >= 0))
+    ((256, 3), True)
+    """
+    points, face_index = trimesh.sample.sample_surface(mesh, n, seed=np.random.default_rng(seed))
+    normals = np.asarray(mesh.face_normals)[face_index]
+    verts = np.asarray(mesh.vertices, dtype=np.float64)
+    loops = boundary_loops(mesh)
+    if loops:
+        segments = np.concatenate([np.stack([verts[lp], verts[np.roll(lp, -1)]], axis=1) for lp in loops])
+        distance = boundary_distance(points, segments)
+        order = np.argsort(distance, kind="stable")
+        points, normals, distance = points[order], normals[order], distance[order]
+    else:
+        distance = np.full(n, np.inf)
+    return points.astype(np.float32), normals.astype(np.float32), distance
+
+
+# ----------------------------------------------------------------------------- the pipeline
+
+def _apply(mesh: trimesh.Trimesh, scale: float, translation: np.ndarray) -> trimesh.Trimesh:
+    return trimesh.Trimesh(np.asarray(mesh.vertices) * scale + translation, mesh.faces.copy(), process=False)
+
+
+def _joint(net, points, normals, present, resolution, device, warnings, what):
+    from .extraction import extract_joint
+    mesh, _ = extract_joint(net, points, normals, present, resolution=resolution, device=device,
+                            allow_empty=True)
+    if len(mesh.faces) == 0:
+        warnings.append(f"the {what} is empty: the network's field never reaches 0.5 near the parts")
+    return mesh
+
+
+def assemble(parts, category, *, model=None, align: bool = True, tto_rounds: int = 25,
+             resolution: int = 128, seed: int = 0, device="cpu", progress: bool = False) -> Assembly:
+    """Assemble eroded parts into one mesh: place, synthesise the joint, optimise, extract, stitch.
+
+    Parameters
+    ----------
+    parts : dict of str to trimesh.Trimesh
+        Eroded parts (:func:`coalesce_lite.erosion.erode`), from the same or from different
+        objects, keyed by the category's part names; missing parts are allowed.
+    category : {"chair", "mug"}
+    model : (AlignmentNet, JointSynthesisNet), optional
+        The networks to use; default the shipped ones (``load_pretrained``). Neither is
+        changed (TTO optimises a copy).
+    align : bool, default True
+        Normalise every part and place it with the alignment network. False: keep the given
+        placement (which must be in the normalised frame, see the module's conventions).
+    tto_rounds : int >= 0, default 25
+        Rounds of test-time optimisation; 0 skips it (a warning says so).
+    resolution : int, default 128
+        Grid cells per axis of the joint extraction.
+    seed : int, default 0
+        Seeds the point sampling and the optimisation.
+    device : str or torch.device, default "cpu"
+    progress : bool, default False
+        Show the optimisation's progress bar.
+
+    Returns
+    -------
+    Assembly
+
+    Raises
+    ------
+    ValueError
+        Bad input, named (see the module's conventions), a network of another category,
+        a negative ``tto_rounds``.
+
+    Examples
+    --------
+    >>> result = assemble({"body": body, "handle": handle}, "mug")       # doctest: +SKIP
+    >>> result.mesh, result.timings["total"], result.warnings           # doctest: +SKIP
+    """
+    import torch
+
+    with _threads():
+        start = t = time.perf_counter()
+        timings = {}
+
+        def lap(name):
+            nonlocal t
+            now = time.perf_counter()
+            timings[name] = now - t
+            t = now
+
+        names = _check_category(category)
+        meshes = _check_parts(parts, names, bool(align))
+        tto_rounds = _check_count(tto_rounds, "tto_rounds", 0)
+        resolution = _check_count(resolution, "resolution", 2)
+        seed = check_seed(seed)
+        try:
+            device = torch.device(device)
+        except (TypeError, RuntimeError):
+            raise ValueError(f"device must name a torch device, got {device!r}") from None
+        alignment, joints = _check_model(model, category)
+        warnings = []
+        lap("check")
+
+        P = len(names)
+        points = np.zeros((P, N_POINTS, 3), np.float32)
+        normals = np.zeros((P, N_POINTS, 3), np.float32)
+        present = np.zeros(P, bool)
+        for i, name in enumerate(names):
+            if name in meshes:
+                points[i], normals[i], dist = part_points(meshes[name], N_POINTS, seed=[seed, i])
+                present[i] = True
+                if not np.isfinite(dist[0]):
+                    warnings.append(f"part {name!r} has no open boundary (is it eroded?): its points are "
+                                    "not sorted toward a joint")
+        lap("sample")
+
+        scale = np.ones(P)
+        translation = np.zeros((P, 3))
+        if align:
+            from .nn.alignment import normalize_parts
+            x, centroid, diag = normalize_parts(torch.from_numpy(points), torch.from_numpy(present))
+            nrm = torch.from_numpy(normals)
+            with torch.no_grad():
+                t_pred, s_pred = alignment(x[None].to(device), nrm[None].to(device),
+                                           torch.from_numpy(present)[None].to(device))
+            s_pred = s_pred[0].cpu().double().numpy()
+            t_pred = t_pred[0].cpu().double().numpy()
+            # placed = (p - centroid) / diag * s + t = p * scale + translation
+            scale = np.where(present, s_pred / diag.double().numpy(), 1.0)
+            translation = np.where(present[:, None], t_pred - centroid.double().numpy() * scale[:, None], 0.0)
+            placed = (points.astype(np.float64) * scale[:, None, None] + translation[:, None, :])
+            points = np.where(present[:, None, None], placed, 0.0).astype(np.float32)
+        else:
+            warnings.append("alignment skipped (align=False): the parts keep their given placement")
+        aligned = {name: _apply(meshes[name], scale[i], translation[i])
+                   for i, name in enumerate(names) if name in meshes}
+        lap("align")
+
+        raw = _joint(joints, points, normals, present, resolution, device, warnings, "raw joint")
+        lap("raw_joint")
+
+        final = dict(aligned)
+        result_tto = None
+        net = joints
+        if tto_rounds > 0:
+            from .tto import test_time_optimize
+            result_tto = test_time_optimize(joints, points, normals, present, rounds=tto_rounds, seed=seed,
+                                            category=category, device=device, progress=progress)
+            net = result_tto.model
+            s2 = result_tto.scale.astype(np.float64)
+            t2 = result_tto.translation.astype(np.float64)
+            c = result_tto.centers.astype(np.float64)
+            for i, name in enumerate(names):
+                if name in meshes:
+                    # x'' = c + s2 (x' - c) + t2, x' = x * scale + translation
+                    translation[i] = s2[i] * translation[i] + (1.0 - s2[i]) * c[i] + t2[i]
+                    scale[i] = s2[i] * scale[i]
+                    final[name] = _apply(meshes[name], scale[i], translation[i])
+            points = result_tto.points
+        else:
+            warnings.append("test-time optimisation skipped (tto_rounds=0)")
+        lap("tto")
+
+        if result_tto is not None:
+            optimized = _joint(net, points, normals, present, resolution, device, warnings, "optimised joint")
+        else:
+            optimized = raw
+        lap("optimized_joint")
+
+        stitch_result = None
+        if len(optimized.faces):
+            from .stitching import stitch
+            try:
+                stitch_result = stitch(final, optimized)
+            except Exception as err:  # noqa: BLE001 - stitching trouble is a warning, never a crash
+                warnings.append(f"stitching failed ({type(err).__name__}: {err}); parts and joint left apart")
+        if stitch_result is not None:
+            warnings.extend(stitch_result.warnings)
+            mesh, joint_out = stitch_result.mesh, stitch_result.joint_mesh
+        else:
+            if not len(optimized.faces):
+                warnings.append("stitching skipped: there is no joint; the result is the placed parts alone")
+            pieces = list(final.values()) + ([optimized] if len(optimized.faces) else [])
+            mesh = trimesh.Trimesh(np.concatenate([m.vertices for m in pieces]),
+                                   np.concatenate([m.faces + o for m, o in
+                                                   zip(pieces, np.cumsum([0] + [len(m.vertices) for m in pieces]))]),
+                                   process=False)
+            joint_out = optimized
+        lap("stitch")
+        timings["total"] = time.perf_counter() - start
+
+    transforms = {name: {"scale": float(scale[i]), "translation": translation[i].copy()}
+                  for i, name in enumerate(names) if name in meshes}
+    stages = {"aligned": aligned, "raw_joint": raw, "optimized_joint": optimized, "stitched": mesh}
+    return Assembly(mesh=mesh, joint_mesh=joint_out, transforms=transforms, stages=stages,
+                    timings=timings, warnings=warnings, parts=final, tto=result_tto, stitch=stitch_result)

@@ -1,0 +1,190 @@
+"""assemble(): the public entry point, on held-out shapes (generator seed % 5 == 4) with the shipped networks.
+
+Small settings throughout (resolution 64, 2-3 TTO rounds): about 1-3 s per assemble() here.
+The shipped networks may be retrained, so the thresholds are loose multiples of what was measured.
+"""
+import numpy as np
+import pytest
+import torch
+import trimesh
+from scipy.spatial import cKDTree
+
+import data_gen
+from coalesce_lite import boundary_loops, erode
+from coalesce_lite.assembly import STAGES, assemble, part_points
+from coalesce_lite.pretrained import load_pretrained
+
+SMALL = dict(resolution=64, tto_rounds=2)
+
+
+def _eroded(category, seed):
+    shape = data_gen.generate(category, seed)
+    return erode(shape.mesh, shape.face_labels, shape.part_names)
+
+
+@pytest.fixture(scope="module")
+def mug4():
+    return _eroded("mug", 4)
+
+
+@pytest.fixture(scope="module")
+def mug9():
+    return _eroded("mug", 9)
+
+
+@pytest.fixture(scope="module")
+def own_mug(mug4):
+    return assemble(mug4, "mug", align=False, **SMALL), assemble(mug4, "mug", align=False, **SMALL)
+
+
+def _loop_gap(result):
+    """Distances from the handle's open-boundary vertices to the nearest body vertex."""
+    body, handle = result.parts["body"], result.parts["handle"]
+    d, _ = cKDTree(np.asarray(body.vertices)).query(np.asarray(handle.vertices))
+    return d[np.concatenate(boundary_loops(handle))]
+
+
+def test_part_points_sorted_toward_the_cut(mug4):
+    handle = mug4["handle"]
+    p, n, d = part_points(handle, 2048, seed=0)
+    assert p.shape == n.shape == (2048, 3) and p.dtype == np.float32
+    assert np.all(np.diff(d) >= 0)
+    assert np.allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-5)
+    # the erosion cut is the open boundary: the nearest points lie on it (measured 6e-4 and 0.24)
+    assert d[0] < 0.005 and d[-1] > 0.05
+    again = part_points(handle, 2048, seed=0)
+    assert np.array_equal(p, again[0])
+
+
+def test_own_parts_unaligned(own_mug, mug4):
+    result, again = own_mug
+    names = list(mug4)
+    # the parts' vertices, moved only by TTO, are in the final mesh (stitching keeps them)
+    tree = cKDTree(np.asarray(result.mesh.vertices))
+    for name in names:
+        tr = result.transforms[name]
+        moved = np.asarray(mug4[name].vertices) * tr["scale"] + tr["translation"]
+        assert tree.query(moved)[0].max() < 1e-9
+        # 2 rounds move a part by about 2 * lr (measured |s - 1| <= 0.004, |t| <= 0.005)
+        assert abs(tr["scale"] - 1) < 0.05 and np.abs(tr["translation"]).max() < 0.05
+    # a joint was synthesised (measured 4424 and 4680 faces at 64^3, about 1100 after cutting)
+    assert len(result.stages["raw_joint"].faces) > 500
+    assert len(result.stages["optimized_joint"].faces) > 500
+    assert len(result.joint_mesh.faces) > 0
+    assert set(result.stages) == {"aligned", "raw_joint", "optimized_joint", "stitched"}
+    assert result.stages["stitched"] is result.mesh
+    assert set(result.timings) == set(STAGES) | {"total"}
+    assert all(v >= 0 for v in result.timings.values())
+    assert result.timings["total"] >= sum(result.timings[s] for s in STAGES) - 1e-6
+    assert any("alignment skipped" in w for w in result.warnings)
+    # same input and seed: the same output, bit for bit
+    assert np.array_equal(result.mesh.vertices, again.mesh.vertices)
+    assert np.array_equal(result.mesh.faces, again.mesh.faces)
+    assert result.warnings == again.warnings
+
+
+def test_mixed_mugs_handle_placed_near_body(mug4, mug9):
+    # body of mug 4, the handle of mug 9 given far too large and far away: alignment
+    # normalises it and places it next to the body
+    far = mug9["handle"].copy()
+    far.apply_scale(1000.0)
+    far.apply_translation([500.0, -300.0, 200.0])
+    result = assemble({"body": mug4["body"], "handle": far}, "mug", align=True, resolution=64, tto_rounds=3)
+    gap = _loop_gap(result)
+    # measured at the ground-truth placement (mug 4): gap 0.067-0.084 (two erosions of tau = 0.05);
+    # here 0.058-0.093, median 0.084 (other mixes: medians 0.054-0.099): not inside the body, not far
+    assert gap.min() > 0.02
+    assert np.median(gap) < 0.15
+    # the handle of mug 9 is about 1.4 times the mug-4-sized handle: scale about 1.4e-3 here
+    assert 0.5e-3 < result.transforms["handle"]["scale"] < 3e-3
+    assert len(result.joint_mesh.faces) > 0
+    assert np.abs(result.mesh.vertices).max() < 1.0
+
+
+def test_far_part_is_normalised(mug4):
+    # alignment sees normalised parts: a part 1000 times too large and far away gets the same place
+    far = mug4["handle"].copy()
+    far.apply_scale(1000.0)
+    far.apply_translation([-400.0, 900.0, 50.0])
+    near = assemble(mug4, "mug", resolution=64, tto_rounds=0)
+    moved = assemble({"body": mug4["body"], "handle": far}, "mug", resolution=64, tto_rounds=0)
+    a = np.asarray(near.stages["aligned"]["handle"].vertices)
+    b = np.asarray(moved.stages["aligned"]["handle"].vertices)
+    assert np.abs(a - b).max() < 1e-3          # float32 rounding of the big coordinates: measured 2.6e-8
+    assert any("tto_rounds=0" in w for w in near.warnings)
+    assert near.tto is None and near.stages["optimized_joint"] is near.stages["raw_joint"]
+
+
+def test_chair_from_three_chairs():
+    seats, backs, legs = _eroded("chair", 4), _eroded("chair", 9), _eroded("chair", 14)
+    parts = {"seat": seats["seat"], "back": backs["back"], "leg": legs["leg"]}   # no arms
+    result = assemble(parts, "chair", **SMALL)
+    assert set(result.transforms) == {"seat", "back", "leg"}
+    assert set(result.stages["aligned"]) == {"seat", "back", "leg"}
+    assert len(result.joint_mesh.faces) > 0
+    n_part_faces = sum(len(m.faces) for m in parts.values())
+    assert len(result.mesh.faces) > n_part_faces
+    # placed inside the normalised frame (measured max |coordinate| 0.34)
+    assert np.abs(result.mesh.vertices).max() < 1.0
+
+
+def test_shipped_networks_unchanged(mug4):
+    alignment, joints = load_pretrained("alignment", "mug")[0], load_pretrained("joints", "mug")[0]
+    before = [{k: v.clone() for k, v in net.state_dict().items()} for net in (alignment, joints)]
+    threads = torch.get_num_threads()
+    assemble(mug4, "mug", model=(alignment, joints), **SMALL)
+    for net, old in zip((alignment, joints), before):
+        new = net.state_dict()
+        assert set(new) == set(old)
+        assert all(torch.equal(new[k], old[k]) for k in old)
+    assert torch.get_num_threads() == threads        # restored
+
+
+def _bad_mesh(kind, mug4):
+    handle = mug4["handle"]
+    if kind == "nan":
+        v = np.asarray(handle.vertices).copy()
+        v[3] = np.nan
+        return trimesh.Trimesh(v, handle.faces, process=False)
+    if kind == "inf":
+        v = np.asarray(handle.vertices).copy()
+        v[0, 1] = np.inf
+        return trimesh.Trimesh(v, handle.faces, process=False)
+    if kind == "no faces":
+        return trimesh.Trimesh(handle.vertices, np.zeros((0, 3), dtype=np.int64), process=False)
+    if kind == "not a mesh":
+        return np.asarray(handle.vertices)
+    raise AssertionError(kind)
+
+
+@pytest.mark.parametrize("kind, message", [("nan", "NaN or infinite"), ("inf", "NaN or infinite"),
+                                           ("no faces", "no faces"), ("not a mesh", "trimesh.Trimesh")])
+def test_bad_part_mesh(mug4, kind, message):
+    with pytest.raises(ValueError, match=message) as info:
+        assemble({"body": mug4["body"], "handle": _bad_mesh(kind, mug4)}, "mug")
+    assert "'handle'" in str(info.value)
+
+
+def test_bad_input(mug4):
+    with pytest.raises(ValueError, match="parts is empty"):
+        assemble({}, "mug")
+    with pytest.raises(ValueError, match="unknown part name.*'wing'"):
+        assemble({"body": mug4["body"], "wing": mug4["handle"]}, "mug")
+    with pytest.raises(ValueError, match="category"):
+        assemble(mug4, "table")
+    with pytest.raises(ValueError, match="dict"):
+        assemble([mug4["body"]], "mug")
+    big = mug4["handle"].copy()
+    big.apply_scale(1000.0)
+    with pytest.raises(ValueError, match="'handle'.*normalised frame"):
+        assemble({"body": mug4["body"], "handle": big}, "mug", align=False)
+    with pytest.raises(ValueError, match="tto_rounds"):
+        assemble(mug4, "mug", tto_rounds=-1)
+    chair_nets = load_pretrained("alignment", "chair")[0], load_pretrained("joints", "chair")[0]
+    with pytest.raises(ValueError, match="category 'chair', not 'mug'"):
+        assemble(mug4, "mug", model=chair_nets)
+    mug_joints = load_pretrained("joints", "mug")[0]
+    with pytest.raises(ValueError, match="model"):
+        assemble(mug4, "mug", model=mug_joints)
+    with pytest.raises(ValueError, match="category 'chair', not 'mug'"):
+        assemble(mug4, "mug", model=(load_pretrained("alignment", "mug")[0], chair_nets[1]))
