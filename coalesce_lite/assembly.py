@@ -68,7 +68,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
-from ._checks import check_seed
+from ._checks import check_positive_int, check_seed
 from .erosion import boundary_loops
 from .surface import boundary_distance
 
@@ -188,12 +188,6 @@ def _check_model(model, category: str):
         if net.category != category:
             raise ValueError(f"the {what} network is for category {net.category!r}, not {category!r}")
     return alignment, joints
-
-
-def _check_count(value, name: str, minimum: int) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
 
 
 @contextmanager
@@ -320,8 +314,8 @@ def assemble(parts, category, *, model=None, align: bool = True, tto_rounds: int
 
         names = _check_category(category)
         meshes = _check_parts(parts, names, bool(align))
-        tto_rounds = _check_count(tto_rounds, "tto_rounds", 0)
-        resolution = _check_count(resolution, "resolution", 2)
+        tto_rounds = check_positive_int(tto_rounds, "tto_rounds", minimum=0)
+        resolution = check_positive_int(resolution, "resolution", minimum=2)
         seed = check_seed(seed)
         try:
             device = torch.device(device)

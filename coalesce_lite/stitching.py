@@ -183,7 +183,7 @@ class _Joint:
         verts = np.asarray(mesh.vertices, dtype=np.float64)
         # merge exact duplicates onto their lowest index, so indices still address mesh.vertices
         _, first, inverse = np.unique(verts, axis=0, return_index=True, return_inverse=True)
-        rep = first[inverse.reshape(-1)]
+        self.rep = rep = first[inverse.reshape(-1)]      # (V,) each vertex's lowest-index copy
         faces = rep[np.asarray(mesh.faces, dtype=np.int64)]
         faces = faces[(faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])]
         if len(faces) == 0:
@@ -610,9 +610,7 @@ def cut_joint(joint_mesh, matching: LoopMatching) -> CutJoint:
     vertex_map = np.full(len(joint.vertices), -1, dtype=np.int64)
     used = np.unique(kept)
     vertex_map[used] = np.arange(len(used))
-    # duplicates of a vertex map like the copy they were merged onto
-    _, first, inverse = np.unique(joint.vertices, axis=0, return_index=True, return_inverse=True)
-    vertex_map = vertex_map[first[inverse.reshape(-1)]]
+    vertex_map = vertex_map[joint.rep]    # duplicates of a vertex map like the copy they were merged onto
     mesh = trimesh.Trimesh(joint.vertices[used], vertex_map[kept], process=False)
     out = [LoopMatch(vertex_map[loop], m.part_index, m.mean_cost, m.mean_distance, m.coverage, m.start,
                      None, m.part, m.part_loop) for _, m, loop in loops]
