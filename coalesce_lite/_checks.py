@@ -59,11 +59,14 @@ def check_points(points, name: str = "points") -> np.ndarray:
     return p
 
 
-def check_positive_int(value, name: str, minimum: int = 1) -> int:
-    """``value`` as an int after checking it is an integer (not a bool) of at least ``minimum``."""
+def check_positive_int(value, name: str, minimum: int = 1, maximum: int | None = None) -> int:
+    """``value`` as an int after checking it is an integer (not a bool) in [minimum, maximum]."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) \
-            or value < minimum:
-        what = "a positive integer" if minimum == 1 else f"an integer >= {minimum}"
+            or value < minimum or (maximum is not None and value > maximum):
+        if maximum is not None:
+            what = f"an integer in [{minimum}, {maximum}]"
+        else:
+            what = "a positive integer" if minimum == 1 else f"an integer >= {minimum}"
         raise ValueError(f"{name} must be {what}, got {value!r}")
     return int(value)
 
@@ -77,3 +80,22 @@ def check_positive_float(value, name: str) -> float:
     if isinstance(value, (bool, np.bool_)) or not np.isfinite(v) or v <= 0:
         raise ValueError(f"{name} must be a positive number, got {value!r}")
     return v
+
+
+_NETWORKS = {"alignment": ("coalesce_lite.nn.alignment", "AlignmentNet"),
+             "joints": ("coalesce_lite.nn.joint", "JointSynthesisNet")}
+
+
+def check_network(net, kind: str, category=None, name: str = "net"):
+    """``net`` after checking it is an AlignmentNet (``kind="alignment"``) or a
+    JointSynthesisNet (``"joints"``), of ``category`` when one is given."""
+    import importlib
+
+    module, cls = _NETWORKS[kind]
+    if not isinstance(net, getattr(importlib.import_module(module), cls)):
+        raise ValueError(f"{name} must be a {cls} (load_pretrained({kind!r}, category)), "
+                         f"got {type(net).__name__}")
+    if category is not None and net.category != category:
+        raise ValueError(f"{name} is a {net.category!r} {kind} network, but the parts are {category!r}: "
+                         f"use the {kind} network of the parts' category")
+    return net

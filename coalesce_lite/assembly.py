@@ -68,7 +68,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
-from ._checks import check_positive_int, check_seed
+from ._checks import check_network, check_positive_int, check_seed
 from .erosion import boundary_loops
 from .surface import boundary_distance
 
@@ -170,8 +170,6 @@ def _check_parts(parts, names: tuple, align: bool) -> dict:
 
 
 def _check_model(model, category: str):
-    from .nn.alignment import AlignmentNet
-    from .nn.joint import JointSynthesisNet
     from .pretrained import load_pretrained
 
     if model is None:
@@ -180,14 +178,8 @@ def _check_model(model, category: str):
         raise ValueError("model must be None (the shipped networks) or a pair (alignment network, "
                          f"joint network), got {type(model).__name__}")
     alignment, joints = model
-    if not isinstance(alignment, AlignmentNet):
-        raise ValueError(f"model[0] must be an AlignmentNet, got {type(alignment).__name__}")
-    if not isinstance(joints, JointSynthesisNet):
-        raise ValueError(f"model[1] must be a JointSynthesisNet, got {type(joints).__name__}")
-    for what, net in (("alignment", alignment), ("joint", joints)):
-        if net.category != category:
-            raise ValueError(f"the {what} network is for category {net.category!r}, not {category!r}")
-    return alignment, joints
+    return (check_network(alignment, "alignment", category, "model[0]"),
+            check_network(joints, "joints", category, "model[1]"))
 
 
 @contextmanager

@@ -5,6 +5,7 @@
     coalesce-lite train alignment|joints --category chair --data DIR [--epochs ...] [--out PATH]
     coalesce-lite evaluate alignment|joints --data DIR [--model PATH] [--out FILE.json]
     coalesce-lite export CHECKPOINT [--out PATH]
+    coalesce-lite assemble seat=a.obj back=b.ply leg=c.stl --category chair -o out.glb [--png out.png]
 """
 from __future__ import annotations
 
@@ -18,11 +19,14 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="coalesce-lite", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
 
-    demo = sub.add_parser("demo", help="render a gallery of generated, labelled and eroded shapes")
+    demo = sub.add_parser("demo", help="the course's main job: a gallery of generated and eroded "
+                                       "shapes, and new shapes assembled from parts of different objects")
     demo.add_argument("--out", default="demo_output", help="output folder (default: %(default)s)")
     demo.add_argument("--chairs", type=int, default=4, help="number of chairs (default: %(default)s)")
     demo.add_argument("--mugs", type=int, default=4, help="number of mugs (default: %(default)s)")
     demo.add_argument("--seed", type=int, default=0, help="first seed (default: %(default)s)")
+    demo.add_argument("--no-assembly", action="store_true",
+                      help="skip assembling new shapes from parts of different objects")
 
     data = sub.add_parser("data", help="datasets")
     dsub = data.add_subparsers(dest="data_command", required=True)
@@ -85,7 +89,80 @@ def _parser() -> argparse.ArgumentParser:
                                     "under the name load_pretrained looks for.")
     ex.add_argument("checkpoint")
     ex.add_argument("--out", default=None, help="destination (default: the shipped file)")
+
+    asm = sub.add_parser("assemble", help="assemble eroded parts into one mesh with the shipped networks",
+                         description="Place the parts with the alignment network, synthesise the "
+                                     "joints, optimise them at test time, extract and stitch: one "
+                                     "mesh. The output is written only when the assembly succeeded.")
+    asm.add_argument("parts", nargs="+", metavar="PART=FILE",
+                     help="a part name of the category and a mesh file trimesh reads "
+                          "(OBJ, PLY, STL, OFF, GLB, ...), e.g. seat=a.obj")
+    asm.add_argument("--category", required=True, choices=["chair", "mug"])
+    asm.add_argument("-o", "--out", required=True,
+                     help="output mesh; the format follows the extension (.obj .ply .stl .off .glb)")
+    asm.add_argument("--png", default=None, help="also write a before/after picture (PNG)")
+    asm.add_argument("--no-align", action="store_true",
+                     help="keep the parts where they are (they must be placed in the normalised frame)")
+    asm.add_argument("--tto-rounds", type=int, default=25, help="test-time optimisation rounds "
+                                                               "(default: %(default)s; 0 skips it)")
+    asm.add_argument("--resolution", type=int, default=128, help="joint grid (default: %(default)s)")
+    asm.add_argument("--seed", type=int, default=0, help="(default: %(default)s)")
+    asm.add_argument("--device", default="cpu", help="torch device (default: %(default)s)")
     return p
+
+
+def _part_files(items) -> dict:
+    files = {}
+    for item in items:
+        name, sep, path = item.partition("=")
+        if not sep or not name or not path:
+            raise ValueError(f"parts are given as NAME=FILE (e.g. seat=a.obj), got {item!r}")
+        if name in files:
+            raise ValueError(f"part {name!r} is given twice")
+        files[name] = path
+    return files
+
+
+def _assemble(args) -> int:
+    from pathlib import Path
+
+    import data_gen
+
+    from .assembly import assemble
+    from .meshio import WRITE_FORMATS, load_mesh, save_mesh
+    files = _part_files(args.parts)
+    names = data_gen.PART_NAMES[args.category]
+    unknown = [n for n in files if n not in names]
+    if unknown:
+        raise ValueError(f"unknown part name(s) {unknown} for a {args.category}: its parts are {list(names)}")
+    out = Path(args.out)
+    if out.suffix.lower().lstrip(".") not in WRITE_FORMATS:
+        raise ValueError(f"cannot write {out.name!r}: the output format follows the extension, one of "
+                         + ", ".join("." + f for f in WRITE_FORMATS))
+    if args.png is not None and Path(args.png).suffix.lower() != ".png":
+        raise ValueError(f"--png must name a .png file, got {args.png!r}")
+    parts = {name: load_mesh(path, f"part {name!r}") for name, path in files.items()}
+    result = assemble(parts, args.category, align=not args.no_align, tto_rounds=args.tto_rounds,
+                      resolution=args.resolution, seed=args.seed, device=args.device, progress=True)
+    picture = None
+    if args.png is not None:
+        import matplotlib.pyplot as plt
+
+        from . import viz
+        picture = viz.assembly_figure(result, parts, category=args.category)
+    save_mesh(result.mesh, out)
+    if picture is not None:
+        try:
+            viz.save_png(picture, args.png)
+        finally:
+            plt.close(picture)
+    for line in result.warnings:
+        print(f"warning: {line}", file=sys.stderr)
+    closed = "watertight" if result.mesh.is_watertight else "not watertight"
+    print(f"assembled {len(parts)} part(s) of a {args.category}: {len(result.mesh.vertices)} vertices, "
+          f"{len(result.mesh.faces)} faces, {closed} -> {out}" + (f", {args.png}" if args.png else ""))
+    print("  " + ", ".join(f"{k} {v:.2f} s" for k, v in result.timings.items()))
+    return 0
 
 
 def _evaluate(args) -> int:
@@ -186,7 +263,9 @@ def main(argv=None) -> int:
     try:
         if args.command == "demo":
             from .demo import run_demo
-            run_demo(args.out, n_chairs=args.chairs, n_mugs=args.mugs, seed=args.seed)
+            from .demo import MIXES
+            run_demo(args.out, n_chairs=args.chairs, n_mugs=args.mugs, seed=args.seed,
+                     mixes={} if args.no_assembly else MIXES)
         elif args.command == "data" and args.data_command == "build":
             from .data import build_training_dataset
             ds = build_training_dataset(args.category, args.count, args.out, seed=args.seed,
@@ -199,6 +278,8 @@ def main(argv=None) -> int:
             return _train(args)
         elif args.command == "evaluate":
             return _evaluate(args)
+        elif args.command == "assemble":
+            return _assemble(args)
         elif args.command == "export":
             from .pretrained import export_pretrained
             print(f"wrote {export_pretrained(args.checkpoint, args.out)}")

@@ -1,16 +1,21 @@
-"""``coalesce-lite demo``: generate, label, erode and render a few chairs and mugs.
+"""``coalesce-lite demo``: the course in one command.
 
-The demo is the course in miniature so far: every shape goes through the
-stages in :data:`STAGES` and every stage adds a picture (a gallery row) and
-files.  Later milestones append stages (alignment, joint synthesis, stitching)
-without touching the rest.
+Part one, per shape: generate, label, erode and render a few chairs and mugs
+(every shape goes through the stages in :data:`STAGES`; each stage adds a
+gallery row and files).  Part two, the point of the course: new shapes
+assembled from parts of *different* held-out objects with the shipped
+networks (:data:`MIXES`: a chair whose back, seat and legs come from three
+chairs, a mug whose handle comes from another mug), shown before and after,
+with the time of every stage.
 
 Written to ``out_dir``::
 
     gallery.png                    one row per (category, stage)
+    assembly.png                   per mix: input parts, aligned + joint, after TTO, stitched
     meshes/chair_000.ply           labelled mesh: per-face colours and a "label" property
     meshes/chair_000_seat_eroded.ply   each eroded part on its own
-    index.json                     every shape: seed, style, faces, files
+    meshes/assembled_chair.ply     each assembled mix (also .glb)
+    index.json                     every shape and mix: seeds, style, faces, files, timings
     README.txt                     what the files are
 
 >>> from coalesce_lite.demo import run_demo
@@ -31,9 +36,17 @@ from data_gen.io import atomic_write
 
 from ._checks import check_seed, check_tau
 
-__all__ = ["run_demo", "STAGES"]
+__all__ = ["run_demo", "STAGES", "MIXES"]
 
 GALLERY_PANEL = (320, 320)  # pixels per gallery panel
+ASSEMBLY_PANEL = (300, 300)  # pixels per assembly.png panel
+
+#: The assembled mixes: category -> part name -> generator seed of the object it comes from.
+#: All seeds are held out (``seed % 5 == 4``): the shipped networks never saw these shapes.
+MIXES = {
+    "chair": {"back": 4, "seat": 9, "leg": 14},
+    "mug": {"body": 4, "handle": 9},
+}
 
 
 @dataclass
@@ -152,7 +165,7 @@ def _gallery(items: list, out: Path) -> Path:
         plt.close(fig)
 
 
-def _readme(items: list, options: dict) -> str:
+def _readme(items: list, options: dict, assemblies: list = ()) -> str:
     lines = [
         "coalesce-lite demo output",
         "=========================",
@@ -172,14 +185,71 @@ def _readme(items: list, options: dict) -> str:
     for it in items:
         style = ", ".join(f"{k}={v}" for k, v in it.shape.style.items())
         lines.append(f"  {it.name}: seed {it.seed}, {style}")
+    if assemblies:
+        lines += ["", "Assembled from parts of different held-out objects with the shipped networks",
+                  "(alignment, joint synthesis, test-time optimisation, marching cubes, stitching):",
+                  "assembly.png                   per mix: input parts, aligned + network joint,",
+                  "                               after test-time optimisation, stitched mesh",
+                  "meshes/assembled_<cat>.ply/.glb  the assembled mesh"]
+        for a in assemblies:
+            lines.append(f"  {a['category']}: {a['origin']} ({'watertight' if a['watertight'] else 'not watertight'})")
     return "\n".join(lines) + "\n"
+
+
+# ----------------------------------------------------------------------------- assembly
+
+def _mix_parts(category: str, sources: dict) -> dict:
+    """The eroded parts of a mix, each taken from its own generated object."""
+    import data_gen
+
+    from .erosion import erode
+
+    parts = {}
+    for name, seed in sources.items():
+        shape = data_gen.generate(category, seed)
+        if name not in shape.present_parts:
+            raise ValueError(f"{category} {seed} has no {name!r}: choose another seed for the mix")
+        parts[name] = erode(shape.mesh, shape.face_labels, shape.part_names)[name]
+    return parts
+
+
+def _assemble_mixes(mixes: dict, inputs: dict, out: Path, progress: bool) -> list:
+    import matplotlib.pyplot as plt
+
+    from . import viz
+    from .assembly import assemble
+    from .meshio import save_mesh
+
+    done, images, titles = [], [], []
+    for category, sources in mixes.items():
+        parts = inputs[category]
+        result = assemble(parts, category, progress=progress)
+        files = []
+        for ext in ("ply", "glb"):
+            rel = f"meshes/assembled_{category}.{ext}"
+            save_mesh(result.mesh, out / rel)
+            files.append(rel)
+        row, row_titles = viz.assembly_panels(result, parts, category=category, size=ASSEMBLY_PANEL)
+        origin = ", ".join(f"{n} of {category} {seed}" for n, seed in sources.items())
+        images += row
+        titles += [f"{category}: {t}" for t in row_titles]
+        done.append({"category": category, "sources": dict(sources), "origin": origin, "files": files,
+                     "faces": int(len(result.mesh.faces)), "watertight": bool(result.mesh.is_watertight),
+                     "timings": {k: round(float(v), 3) for k, v in result.timings.items()},
+                     "warnings": list(result.warnings)})
+    fig = viz.show_grid(images, titles=titles, ncols=4)
+    try:
+        viz.save_png(fig, out / "assembly.png")
+    finally:
+        plt.close(fig)
+    return done
 
 
 # ----------------------------------------------------------------------------- main job
 
 def run_demo(out_dir, n_chairs: int = 4, n_mugs: int = 4, seed: int = 0, *, tau: float = 0.05,
-             progress: bool = True, verbose: bool = True) -> dict:
-    """Generate chairs and mugs, erode them, write meshes and a gallery PNG.
+             mixes=MIXES, progress: bool = True, verbose: bool = True) -> dict:
+    """Generate, erode and render chairs and mugs; assemble new ones from parts of different objects.
 
     Parameters
     ----------
@@ -192,6 +262,9 @@ def run_demo(out_dir, n_chairs: int = 4, n_mugs: int = 4, seed: int = 0, *, tau:
         First seed.
     tau : float
         Erosion radius as a fraction of the bounding-box diagonal.
+    mixes : dict, default :data:`MIXES`
+        category -> part name -> generator seed: the shapes assembled from parts of different
+        objects with the shipped networks (about 10-20 s each); ``{}`` or None skips them.
     progress : bool
         Show a tqdm progress bar (on stderr).
     verbose : bool
@@ -202,13 +275,15 @@ def run_demo(out_dir, n_chairs: int = 4, n_mugs: int = 4, seed: int = 0, *, tau:
     result : dict
         ``"out_dir"`` (Path), ``"gallery"``, ``"index"``, ``"readme"`` (Paths),
         ``"meshes"`` and ``"parts"`` (lists of Paths), ``"shapes"`` (the index
-        entries) and ``"timings"`` (seconds per stage plus ``"total"``).
+        entries), ``"assemblies"`` (per mix: sources, files, watertight, timings per
+        stage, warnings), ``"assembly_png"`` (Path or None) and ``"timings"`` (seconds
+        per stage plus ``"total"``).
 
     Raises
     ------
     ValueError
-        If a count is negative or not an integer, both are 0, or ``out_dir``
-        is a file or cannot be written.
+        If a count is negative or not an integer, both are 0 (and there is no mix),
+        a mix names a part its object lacks, or ``out_dir`` is a file or cannot be written.
 
     Examples
     --------
@@ -224,10 +299,16 @@ def run_demo(out_dir, n_chairs: int = 4, n_mugs: int = 4, seed: int = 0, *, tau:
         if n < 0:
             raise ValueError(f"n_{category}s must be >= 0, got {n}")
         counts[category] = int(n)
-    if sum(counts.values()) == 0:
-        raise ValueError("nothing to do: n_chairs and n_mugs are both 0")
+    mixes = dict(mixes or {})
+    for category, sources in mixes.items():
+        if category not in ("chair", "mug") or not isinstance(sources, dict) or not sources:
+            raise ValueError(f"mixes must map 'chair'/'mug' to a non-empty dict of part name -> seed, "
+                             f"got {category!r}: {sources!r}")
+    if sum(counts.values()) == 0 and not mixes:
+        raise ValueError("nothing to do: n_chairs and n_mugs are both 0 and there is no mix")
     seed = check_seed(seed)
     options = {"tau": check_tau(tau), "seed": seed}
+    mix_inputs = {category: _mix_parts(category, sources) for category, sources in mixes.items()}
     out = _check_out_dir(out_dir)
 
     import data_gen
@@ -254,8 +335,12 @@ def run_demo(out_dir, n_chairs: int = 4, n_mugs: int = 4, seed: int = 0, *, tau:
         bar.close()
 
     t = time.perf_counter()
-    gallery = _gallery(items, out)
+    gallery = _gallery(items, out) if items else None
     timings["gallery"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    assemblies = _assemble_mixes(mixes, mix_inputs, out, progress) if mixes else []
+    timings["assembly"] = time.perf_counter() - t
 
     entries = []
     for it in items:
@@ -266,9 +351,10 @@ def run_demo(out_dir, n_chairs: int = 4, n_mugs: int = 4, seed: int = 0, *, tau:
             "files": {stage: list(files) for stage, files in it.files.items()},
         })
     index = {"tau": options["tau"], "first_seed": seed, "stages": [name for name, _, _ in STAGES],
-             "gallery": "gallery.png", "shapes": entries}
+             "gallery": "gallery.png" if gallery else None, "shapes": entries,
+             "assembly": "assembly.png" if assemblies else None, "assemblies": assemblies}
     _write_atomic(out / "index.json", (json.dumps(index, indent=2) + "\n").encode("utf-8"))
-    _write_atomic(out / "README.txt", _readme(items, options).encode("utf-8"))
+    _write_atomic(out / "README.txt", _readme(items, options, assemblies).encode("utf-8"))
     timings["total"] = time.perf_counter() - t_start
 
     meshes = [out / f for it in items for f in it.files.get("shape", [])]
@@ -279,7 +365,15 @@ def run_demo(out_dir, n_chairs: int = 4, n_mugs: int = 4, seed: int = 0, *, tau:
         print(f"coalesce-lite demo: {plural(counts['chair'], 'chair')}, {plural(counts['mug'], 'mug')} -> {out}")
         print(f"  gallery.png, index.json, README.txt, {len(meshes)} labelled meshes, "
               f"{len(parts)} eroded parts in meshes/")
+        for a in assemblies:
+            closed = "watertight" if a["watertight"] else "not watertight"
+            print(f"  assembled {a['category']} ({a['origin']}): {a['faces']} faces, {closed}, "
+                  f"{len(a['warnings'])} warnings -> {a['files'][0]}")
+            print("    " + ", ".join(f"{k} {v:.2f} s" for k, v in a["timings"].items()))
+        if assemblies:
+            print("  assembly.png: input parts, aligned + joint, after TTO, stitched")
         print(f"  took {timings['total']:.1f} s ({per_stage})")
     return {"out_dir": out, "gallery": gallery, "index": out / "index.json",
             "readme": out / "README.txt", "meshes": meshes, "parts": parts,
-            "shapes": entries, "timings": timings}
+            "shapes": entries, "assemblies": assemblies,
+            "assembly_png": out / "assembly.png" if assemblies else None, "timings": timings}

@@ -79,7 +79,7 @@ import trimesh
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from ._checks import check_mesh
+from ._checks import check_mesh, check_positive_int
 
 __all__ = ["JointRegion", "FieldGrid", "ExtractionStats", "joint_region", "evaluate_field",
            "extract_surface", "network_field", "extract_joint", "hausdorff_distance",
@@ -91,18 +91,8 @@ MAX_RESOLUTION = 512
 
 # ----------------------------------------------------------------------------- checks
 
-def _int(value, name: str, lo: int, hi: int | None = None) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
-    value = int(value)
-    if value < lo or (hi is not None and value > hi):
-        span = f"[{lo}, {hi}]" if hi is not None else f">= {lo}"
-        raise ValueError(f"{name} must be {span}, got {value}")
-    return value
-
-
 def _resolution(resolution) -> int:
-    return _int(resolution, "resolution (grid cells per axis)", 2, MAX_RESOLUTION)
+    return check_positive_int(resolution, "resolution (grid cells per axis)", 2, MAX_RESOLUTION)
 
 
 def _level(level) -> float:
@@ -235,7 +225,7 @@ def joint_region(part_points, present, *, radius: float = 0.1, resolution: int =
         flags = flags == 1
     if not flags.any():
         raise ValueError("no part is present: a joint region needs at least one part")
-    n_local = _int(n_local, "n_local", 1, pts.shape[1])
+    n_local = check_positive_int(n_local, "n_local", 1, pts.shape[1])
     try:
         radius = float(radius)
     except (TypeError, ValueError):
@@ -499,10 +489,10 @@ def evaluate_field(field, resolution: int = 128, *, region=None, coarse: int = 4
     resolution = _resolution(resolution)
     level = _level(level)
     lo, hi = _bounds(bounds)
-    coarse = _int(coarse, "coarse (the coarse step in cells)", 1, resolution)
-    dilation = _int(dilation, "dilation", 0)
+    coarse = check_positive_int(coarse, "coarse (the coarse step in cells)", 1, resolution)
+    dilation = check_positive_int(dilation, "dilation", 0)
     band = _band(band)
-    batch = _int(batch, "batch", 1)
+    batch = check_positive_int(batch, "batch", 1)
     n = resolution + 1
     origin, spacing = np.full(3, lo), (hi - lo) / resolution
 
@@ -650,7 +640,7 @@ def network_field(net, points, normals, present, *, device="cpu", chunk: int = 4
     """
     import torch
 
-    chunk = _int(chunk, "chunk", 1)
+    chunk = check_positive_int(chunk, "chunk", 1)
     net = net.to(device)
     pts = np.asarray(points, dtype=np.float32)
     nrm = np.asarray(normals, dtype=np.float32)
@@ -790,7 +780,7 @@ def hausdorff_distance(a: trimesh.Trimesh, b: trimesh.Trimesh, *, subdivisions: 
     >>> hausdorff_distance(box, shuffled), round(hausdorff_distance(box, box.copy().apply_scale(1.1)), 3)
     (0.0, 0.087)
     """
-    k = _int(subdivisions, "subdivisions", 1)
+    k = check_positive_int(subdivisions, "subdivisions", 1)
     pa, pb = (_lattice_points(check_mesh(m, name), k) for m, name in ((a, "a"), (b, "b")))
     d_ab = cKDTree(pb).query(pa)[0].max()
     d_ba = cKDTree(pa).query(pb)[0].max()

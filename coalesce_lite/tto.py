@@ -45,8 +45,14 @@ Conventions of this module
 
 Cost: one encoder pass per round (the code of a decoder step is reused, with
 its graph, by the next transform step: the transforms do not change in
-between), which is most of the time. 25 rounds on one torch thread, with the
-machine's other core busy: about 4 to 6 s for a chair, 2 to 4 s for a mug.
+between), which is most of the time. The farthest-point picks of the encoders
+are computed once (:func:`coalesce_lite.nn.pointnet2.reuse_farthest_points`:
+FPS does not change under a part's scale and translation; measured on test
+chairs 4 and 44 and mug 4: the same objective history to the last bit, a third
+less time), and the Adam steps are written out (:class:`_Adam`, the same
+numbers as ``torch.optim.Adam`` without its 2 s first import). 25 rounds on one
+torch thread, with the machine's other core busy: about 2.5 to 5 s for a
+chair, 2 to 4 s for a mug.
 
 Caveat (measured with the lite networks shipped at the time of writing): h
 falls (by 20 to 25 % on test mugs, 5 to 7 % on test chairs in 25 rounds), but
@@ -74,7 +80,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ._checks import check_positive_float, check_positive_int, check_seed
+from ._checks import check_network, check_positive_float, check_positive_int, check_seed
+from .nn.pointnet2 import reuse_farthest_points
 
 __all__ = ["N_MATCH", "ROUNDS", "LR_TRANSFORM", "LR_DECODER", "BETAS", "LAMBDA", "TTOResult",
            "match_points_from_parts", "tto_objective", "test_time_optimize"]
@@ -227,14 +234,7 @@ def _match_l1(net, placed, z, normals, part, point, lam):
 
 
 def _check_net(net, category):
-    from .nn.joint import JointSynthesisNet
-
-    if not isinstance(net, JointSynthesisNet):
-        raise ValueError(f"net must be a JointSynthesisNet (load_pretrained('joints', category)), "
-                         f"got {type(net).__name__}")
-    if category is not None and category != net.category:
-        raise ValueError(f"the network is a {net.category!r} network, but category {category!r} was asked for: "
-                         "use the joint network of the parts' category")
+    check_network(net, "joints", category)
     names = ", ".join(net.part_names)
     return (len(net.part_names),
             f"points has {{got}} part blocks, but the {net.category!r} network expects {len(net.part_names)} "
@@ -356,6 +356,40 @@ class TTOResult:
         return np.array([h["objective"] for h in self.history])
 
 
+class _Adam:
+    """Adam without weight decay, the update of ``torch.optim.Adam`` written out.
+
+    The first ``torch.optim.Adam`` of a process imports ``torch._dynamo``, 1.6 to
+    2.3 s on this machine: most of a short assembly run from the command line.
+    ``tests/test_tto.py`` checks this class against ``torch.optim.Adam`` step by step.
+    """
+
+    def __init__(self, params, lr: float, betas=(0.9, 0.999), eps: float = 1e-8):
+        self.params = list(params)
+        self.lr, (self.beta1, self.beta2), self.eps = float(lr), betas, float(eps)
+        self.t = 0
+        self.m = [torch.zeros_like(p) for p in self.params]
+        self.v = [torch.zeros_like(p) for p in self.params]
+
+    def zero_grad(self, set_to_none: bool = True):
+        for p in self.params:
+            p.grad = None
+
+    @torch.no_grad()
+    def step(self):
+        self.t += 1
+        c1 = 1.0 - self.beta1 ** self.t
+        c2_sqrt = (1.0 - self.beta2 ** self.t) ** 0.5
+        for p, m, v in zip(self.params, self.m, self.v):
+            if p.grad is None:
+                continue
+            g = p.grad
+            m.lerp_(g, 1.0 - self.beta1)
+            v.mul_(self.beta2).addcmul_(g, g, value=1.0 - self.beta2)
+            denom = (v.sqrt() / c2_sqrt).add_(self.eps)
+            p.addcdiv_(m, denom, value=-self.lr / c1)
+
+
 def _place(points, centers, scale, translation):
     """Transformed points (1, P, N, 3); exactly ``points`` at the identity."""
     return points + (scale - 1.0)[None, :, None, None] * (points - centers[None, :, None, :]) \
@@ -436,7 +470,7 @@ def test_time_optimize(net, points, normals, present, *, rounds: int = ROUNDS,
 
     from tqdm.auto import tqdm
 
-    with torch.random.fork_rng(devices=[]):
+    with torch.random.fork_rng(devices=[]), reuse_farthest_points():
         torch.manual_seed(seed)
         model = copy.deepcopy(net).to(device).eval()
         flags = [p.requires_grad for p in model.parameters()]
@@ -449,8 +483,8 @@ def test_time_optimize(net, points, normals, present, *, rounds: int = ROUNDS,
         centers = (x[0].mean(dim=1) * w[:, None]).detach()                       # (P, 3)
         scale = torch.ones(P, device=device, requires_grad=True)
         translation = torch.zeros(P, 3, device=device, requires_grad=True)
-        opt_t = torch.optim.Adam([scale, translation], lr=lr_transform, betas=betas)
-        opt_d = torch.optim.Adam(decoder_params, lr=lr_decoder, betas=betas)
+        opt_t = _Adam([scale, translation], lr=lr_transform, betas=betas)
+        opt_d = _Adam(decoder_params, lr=lr_decoder, betas=betas)
         gauge = model.frame == "joint"
 
         def encode():

@@ -39,9 +39,9 @@ from ._checks import check_labels, check_mesh, check_points  # noqa: E402
 
 pv.OFF_SCREEN = True
 
-__all__ = ["PART_COLORS", "BACKGROUND", "CAMERAS", "SAMPLE_COLORS", "part_color",
-           "render_shape", "render_parts", "render_points", "render_samples",
-           "show_grid", "save_png"]
+__all__ = ["PART_COLORS", "JOINT_COLOR", "MESH_COLOR", "BACKGROUND", "CAMERAS", "SAMPLE_COLORS",
+           "part_color", "render_shape", "render_parts", "render_assembly", "render_mesh",
+           "render_points", "render_samples", "show_grid", "save_png", "assembly_panels", "assembly_figure"]
 
 #: RGB floats in [0, 1] for every part name of the course (ShapeNet-part names).
 #: A mug's ``body`` and an airplane's ``body`` share a colour.
@@ -56,6 +56,11 @@ PART_COLORS: dict[str, tuple[float, float, float]] = {
     "tail": (0.88, 0.72, 0.25),    # mustard
     "engine": (0.55, 0.56, 0.60),  # slate
 }
+
+#: Colour of synthesised joints (warm light grey, apart from every part colour).
+JOINT_COLOR = (0.80, 0.78, 0.72)
+#: Colour of a single unlabelled mesh (:func:`render_mesh`), e.g. a stitched assembly.
+MESH_COLOR = (0.72, 0.74, 0.78)
 
 #: Background of every render (light warm grey).
 BACKGROUND = (0.965, 0.965, 0.955)
@@ -297,30 +302,173 @@ def render_parts(parts, *, loops=True, title=None, size=(480, 480), camera=None,
     --------
     >>> img = render_parts(erode(shape.mesh, shape.face_labels, shape.part_names))  # doctest: +SKIP
     """
-    if not isinstance(parts, dict) or not parts:
+    pieces = _check_parts(parts)
+    return _render_pieces([(m, part_color(n), loops) for n, m in sorted(pieces.items())],
+                          _category_of(parts), loops_width=loop_width, title=title, size=size, camera=camera)
+
+
+def _check_parts(parts, allow_empty: bool = False) -> dict:
+    if not isinstance(parts, dict) or (not parts and not allow_empty):
         raise ValueError("parts must be a non-empty dict of part name -> trimesh.Trimesh")
     for name, part in parts.items():
         if not isinstance(part, trimesh.Trimesh):
             raise ValueError(f"parts[{name!r}] must be a trimesh.Trimesh, got {type(part).__name__}")
-    shown = {n: m for n, m in parts.items() if len(m.faces)}
-    if not shown:
+    shown = {n: check_mesh(m, f"parts[{n!r}]") for n, m in parts.items() if len(m.faces)}
+    if not shown and not allow_empty:
         raise ValueError(f"every part is empty: {list(parts)}")
+    return shown
+
+
+def _render_pieces(pieces, category, *, loops_width=5.0, title=None, size=(480, 480), camera=None):
+    """Render ``[(mesh, rgb, draw_loops), ...]``, both sides shaded (the inner one darker)."""
     size = _check_size(size)
-    allpts = np.concatenate([check_mesh(m, f"parts[{n!r}]").vertices for n, m in shown.items()])
-    cpos = _camera(camera, allpts, _category_of(parts))
+    allpts = np.concatenate([m.vertices for m, _, _ in pieces])
+    cpos = _camera(camera, allpts, category)
     p = _plotter(size)
-    for name in sorted(shown):
-        part = shown[name]
-        rgb = np.asarray(part_color(name))
-        p.add_mesh(_polydata(part), color=rgb, smooth_shading=True, split_sharp_edges=True,
+    for mesh, rgb, loops in pieces:
+        rgb = np.asarray(rgb, dtype=float)
+        p.add_mesh(_polydata(mesh), color=rgb, smooth_shading=True, split_sharp_edges=True,
                    feature_angle=40.0, ambient=0.42, diffuse=0.62, specular=0.1,
                    backface_params={"color": tuple(0.55 * rgb), "ambient": 0.3, "diffuse": 0.6})
         if loops:
-            lines = _loop_lines(_part_loops(part))
+            lines = _loop_lines(_part_loops(mesh))
             if lines is not None:
-                p.add_mesh(lines, color=LINE_COLOR, line_width=loop_width,
+                p.add_mesh(lines, color=LINE_COLOR, line_width=loops_width,
                            render_lines_as_tubes=True, lighting=False)
     return _finish(p, cpos, title)
+
+
+def render_assembly(parts, joint=None, *, loops=False, title=None, size=(480, 480), camera=None,
+                    category=None) -> np.ndarray:
+    """Render placed parts coloured by name and a synthesised joint in :data:`JOINT_COLOR`.
+
+    What a notebook shows at every stage of :func:`coalesce_lite.assembly.assemble`:
+    ``render_assembly(result.stages["aligned"], result.stages["raw_joint"])`` before test-time
+    optimisation, ``render_assembly(result.parts, result.joint_mesh)`` after stitching.
+
+    Parameters
+    ----------
+    parts : dict of str to trimesh.Trimesh
+        Part name -> placed part mesh (may be empty when ``joint`` is given).
+    joint : trimesh.Trimesh, optional
+        The joint mesh; None or an empty mesh draws the parts alone.
+    loops : bool, default False
+        Draw the open boundary loops of the parts and of the joint.
+    title, size, camera
+        As in :func:`render_shape`.
+    category : {"chair", "mug"}, optional
+        Picks the default camera; guessed from the part names when omitted.
+
+    Returns
+    -------
+    image : (H, W, 3) uint8
+
+    Examples
+    --------
+    >>> result = assemble(parts, "mug")                                 # doctest: +SKIP
+    >>> img = render_assembly(result.parts, result.joint_mesh)            # doctest: +SKIP
+    """
+    pieces = [(m, part_color(n), loops) for n, m in sorted(_check_parts(parts, True).items())]
+    if joint is not None:
+        if not isinstance(joint, trimesh.Trimesh):
+            raise ValueError(f"joint must be a trimesh.Trimesh or None, got {type(joint).__name__}")
+        if len(joint.faces):
+            pieces.append((check_mesh(joint, "joint"), JOINT_COLOR, loops))
+    if not pieces:
+        raise ValueError("nothing to render: every part and the joint are empty")
+    if category is not None and category not in CAMERAS:
+        raise ValueError(f"unknown category {category!r}: use one of {sorted(CAMERAS)}")
+    return _render_pieces(pieces, category or _category_of(parts), title=title, size=size, camera=camera)
+
+
+def render_mesh(mesh, *, color=MESH_COLOR, loops=False, title=None, size=(480, 480), camera="chair") -> np.ndarray:
+    """Render one unlabelled mesh in a single colour (for example ``Assembly.mesh``).
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+    color : (3,) floats in [0, 1], default :data:`MESH_COLOR`
+    loops : bool, default False
+        Draw its open boundary loops (holes) as dark lines: a watertight mesh has none.
+    title, size
+        As in :func:`render_shape`.
+    camera : str or [position, focal_point, view_up], default "chair"
+        A category name picks that category's camera.
+
+    Returns
+    -------
+    image : (H, W, 3) uint8
+
+    Examples
+    --------
+    >>> import trimesh
+    >>> render_mesh(trimesh.creation.icosphere(), size=(64, 64)).shape
+    (64, 64, 3)
+    """
+    if not isinstance(mesh, trimesh.Trimesh):
+        raise ValueError(f"mesh must be a trimesh.Trimesh, got {type(mesh).__name__}")
+    mesh = check_mesh(mesh, "mesh")
+    rgb = np.asarray(color, dtype=float)
+    if rgb.shape != (3,) or not np.all((rgb >= 0) & (rgb <= 1)):
+        raise ValueError(f"color must be 3 floats in [0, 1], got {color!r}")
+    return _render_pieces([(mesh, rgb, loops)], "chair", title=title, size=size, camera=camera)
+
+
+def assembly_panels(result, inputs=None, *, category=None, size=(360, 360)):
+    """The pictures of one :func:`coalesce_lite.assembly.assemble` call, before to after.
+
+    Panels: the input parts as they were handed in (when ``inputs`` is given),
+    the aligned parts with the network's joint, the parts and joint after
+    test-time optimisation, and the stitched mesh with its remaining holes (if
+    any) drawn as dark lines.
+
+    Parameters
+    ----------
+    result : coalesce_lite.assembly.Assembly
+    inputs : dict of str to trimesh.Trimesh, optional
+        The parts given to ``assemble`` (shown where they were, e.g. in their own objects).
+    category : {"chair", "mug"}, optional
+        Picks the camera; guessed from the part names when omitted.
+    size : (int, int)
+        Pixels per panel.
+
+    Returns
+    -------
+    images : list of (H, W, 3) uint8
+    titles : list of str, one per image
+    """
+    for attr in ("stages", "parts", "joint_mesh", "mesh"):
+        if not hasattr(result, attr):
+            raise ValueError(f"result must be an Assembly (coalesce_lite.assemble), got {type(result).__name__}")
+    category = category or _category_of(result.parts or result.stages["aligned"])
+    images, titles = [], []
+    if inputs is not None:
+        images.append(render_parts(dict(inputs), loops=False, size=size, camera=category))
+        titles.append("input parts, as given")
+    images.append(render_assembly(result.stages["aligned"], result.stages["raw_joint"], size=size,
+                                  category=category))
+    titles.append("aligned + network joint")
+    images.append(render_assembly(result.parts, result.stages["optimized_joint"], size=size,
+                                  category=category))
+    titles.append("after test-time optimisation")
+    closed = bool(result.mesh.is_watertight)
+    images.append(render_mesh(result.mesh, loops=not closed, size=size, camera=category))
+    pieces = int(result.mesh.body_count)
+    pieces = "one piece" if pieces == 1 else f"{pieces} pieces"
+    titles.append(f"stitched: watertight, {pieces}" if closed else f"stitched: {pieces}, holes in black")
+    return images, titles
+
+
+def assembly_figure(result, inputs=None, *, category=None, size=(360, 360)):
+    """:func:`assembly_panels` in one row of a matplotlib figure.
+
+    Examples
+    --------
+    >>> result = assemble(parts, "mug")                                   # doctest: +SKIP
+    >>> fig = assembly_figure(result, parts); save_png(fig, "mug.png")      # doctest: +SKIP
+    """
+    images, titles = assembly_panels(result, inputs, category=category, size=size)
+    return show_grid(images, titles=titles, ncols=len(images))
 
 
 def render_points(points, *, labels=None, part_names=None, colors=None, point_size=7.0,

@@ -181,10 +181,10 @@ def test_bad_input(mug4):
     with pytest.raises(ValueError, match="tto_rounds"):
         assemble(mug4, "mug", tto_rounds=-1)
     chair_nets = load_pretrained("alignment", "chair")[0], load_pretrained("joints", "chair")[0]
-    with pytest.raises(ValueError, match="category 'chair', not 'mug'"):
+    with pytest.raises(ValueError, match="'chair' alignment network, but the parts are 'mug'"):
         assemble(mug4, "mug", model=chair_nets)
     mug_joints = load_pretrained("joints", "mug")[0]
     with pytest.raises(ValueError, match="model"):
         assemble(mug4, "mug", model=mug_joints)
-    with pytest.raises(ValueError, match="category 'chair', not 'mug'"):
+    with pytest.raises(ValueError, match=r"model\[1\] is a 'chair' joints network, but the parts are 'mug'"):
         assemble(mug4, "mug", model=(load_pretrained("alignment", "mug")[0], chair_nets[1]))

@@ -9,6 +9,7 @@ from PIL import Image
 import data_gen
 from coalesce_lite import viz
 from coalesce_lite.cli import main
+from coalesce_lite.assembly import STAGES
 from coalesce_lite.demo import run_demo
 
 
@@ -28,7 +29,8 @@ def test_cli_demo_returns_zero_and_writes_files(cli_out):
     assert "meshes/chair_000.ply" in names and "meshes/mug_000.ply" in names
     assert not [n for n in names if n.split("/")[-1].startswith(".")]  # no temporary files left
     index = json.loads((out / "index.json").read_text())
-    listed = sorted(f for shape in index["shapes"] for files in shape["files"].values() for f in files)
+    listed = sorted([f for shape in index["shapes"] for files in shape["files"].values() for f in files]
+                    + [f for mix in index["assemblies"] for f in mix["files"]])
     assert listed == sorted(n for n in names if n.startswith("meshes/"))
     assert [s["name"] for s in index["shapes"]] == ["chair_000", "mug_000"]
     assert index["tau"] == 0.05
@@ -38,6 +40,25 @@ def test_cli_demo_returns_zero_and_writes_files(cli_out):
             f"meshes/{shape['name']}_{p}_eroded.ply" for p in shape["parts"])
     gallery = Image.open(out / "gallery.png")
     assert gallery.size[0] >= 300 and gallery.size[1] >= 4 * 250  # 4 rows: shapes and parts per category
+
+
+def test_cli_demo_assembles_mixes(cli_out):
+    """The main job: a chair and a mug from parts of different held-out objects."""
+    _, out = cli_out
+    index = json.loads((out / "index.json").read_text())
+    assert [a["category"] for a in index["assemblies"]] == ["chair", "mug"]
+    for a in index["assemblies"]:
+        assert a["files"] == [f"meshes/assembled_{a['category']}.ply", f"meshes/assembled_{a['category']}.glb"]
+        mesh = trimesh.load(out / a["files"][0], process=False)
+        assert len(mesh.faces) == a["faces"] > 5000
+        assert set(a["timings"]) == set(STAGES) | {"total"}
+        assert a["timings"]["total"] >= a["timings"]["tto"] > 0
+        assert len(set(a["sources"].values())) == len(a["sources"])     # parts of different objects
+    mug = index["assemblies"][1]
+    assert mug["watertight"] and trimesh.load(out / mug["files"][0], process=True).is_watertight
+    picture = Image.open(out / "assembly.png")
+    assert picture.size[0] > 1.5 * picture.size[1]                         # two rows of four panels
+    assert "Assembled from parts of different" in (out / "README.txt").read_text()
 
 
 @pytest.mark.parametrize("category", ["chair", "mug"])
@@ -68,7 +89,7 @@ def test_eroded_parts_load_open_and_coloured(cli_out):
 
 
 def test_run_demo_result_and_summary(tmp_path, capsys):
-    result = run_demo(tmp_path / "mugs", n_chairs=0, n_mugs=1, seed=2, progress=False)
+    result = run_demo(tmp_path / "mugs", n_chairs=0, n_mugs=1, seed=2, mixes={}, progress=False)
     printed = capsys.readouterr().out
     assert "0 chairs, 1 mug" in printed and "took" in printed
     assert [p.name for p in result["meshes"]] == ["mug_000.ply"]
@@ -95,7 +116,11 @@ def test_run_demo_rejects_bad_arguments(tmp_path):
     with pytest.raises(ValueError, match="n_mugs"):
         run_demo(tmp_path / "x", n_mugs=1.5)
     with pytest.raises(ValueError, match="both 0"):
-        run_demo(tmp_path / "x", n_chairs=0, n_mugs=0)
+        run_demo(tmp_path / "x", n_chairs=0, n_mugs=0, mixes={})
+    with pytest.raises(ValueError, match="mixes must map"):
+        run_demo(tmp_path / "x", mixes={"sofa": {"seat": 4}})
+    with pytest.raises(ValueError, match="has no 'arm'"):
+        run_demo(tmp_path / "x", n_chairs=0, n_mugs=0, mixes={"chair": {"arm": 19}}, progress=False)
     with pytest.raises(ValueError, match="seed"):
         run_demo(tmp_path / "x", seed=-1)
     assert not (tmp_path / "x").exists()  # arguments are checked before anything is written

@@ -243,3 +243,24 @@ def test_encoder_on_degenerate_cloud_is_finite():
     assert len(set(farthest_point_sample(xyz, 128)[0].tolist())) == 128
     with torch.no_grad():
         assert torch.isfinite(enc(xyz, torch.zeros(1, 2048, 3))).all()
+
+
+def test_reuse_farthest_points_is_exact_under_scale_and_translation():
+    """FPS picks do not change under a uniform scale and a translation: reusing them changes nothing."""
+    from coalesce_lite.nn.pointnet2 import PointNet2Encoder, ENCODER_SPECS, farthest_point_sample, \
+        reuse_farthest_points
+    torch.manual_seed(0)
+    enc = PointNet2Encoder(ENCODER_SPECS["lite"]["A"])
+    xyz, nrm = torch.rand(1, 2048, 3), torch.rand(1, 2048, 3)
+    moved = 1.07 * xyz + torch.tensor([0.02, -0.01, 0.03])
+    assert torch.equal(farthest_point_sample(xyz, 512), farthest_point_sample(moved, 512))
+    with reuse_farthest_points():
+        enc(xyz, nrm)
+        reused = enc(moved, nrm)
+    assert torch.equal(reused, enc(moved, nrm))
+    # a different cloud is not a scaled copy: inside the block it gets the first cloud's picks
+    other = torch.rand(1, 2048, 3)
+    with reuse_farthest_points():
+        enc(xyz, nrm)
+        wrong = enc(other, nrm)
+    assert not torch.allclose(wrong, enc(other, nrm))

@@ -195,7 +195,7 @@ def _bad_cases(pp, mug, chair):
         (mug, dict(ok, normals=zero_normals), "zero vectors"),
         (mug, dict(ok, points=one_place), r"\['handle'\] have all their points at one place"),
         (chair, ok, "'chair' network expects 4 .*another category"),
-        (mug, dict(ok, category="chair"), "'mug' network, but category 'chair'"),
+        (mug, dict(ok, category="chair"), "'mug' joints network, but the parts are 'chair'"),
         ("not a net", ok, "must be a JointSynthesisNet"),
         (mug, dict(ok, lr_transform=0.0), "lr_transform must be a positive"),
         (mug, dict(ok, lr_decoder=float("nan")), "lr_decoder must be a positive"),
@@ -214,3 +214,21 @@ def test_bad_input_is_a_value_error_naming_the_problem(shipped):
     with pytest.raises(ValueError, match="another category"):
         tto.tto_objective(chair, pp.points, pp.normals, pp.present)
     assert all(torch.equal(v, state(mug)[k]) for k, v in before.items())
+
+
+def test_written_out_adam_matches_torch_adam():
+    """tto._Adam (no torch._dynamo import) takes the same steps as torch.optim.Adam."""
+    from coalesce_lite.tto import _Adam
+    torch.manual_seed(0)
+    target = torch.randn(5, 3)
+    ours = torch.zeros(5, 3, requires_grad=True)
+    theirs = torch.zeros(5, 3, requires_grad=True)
+    opt_a = _Adam([ours], lr=0.01, betas=(0.5, 0.999))
+    opt_b = torch.optim.Adam([theirs], lr=0.01, betas=(0.5, 0.999))
+    for _ in range(30):
+        for p, opt in ((ours, opt_a), (theirs, opt_b)):
+            opt.zero_grad(set_to_none=True)
+            ((p - target) ** 3).abs().sum().backward()
+            opt.step()
+    assert torch.allclose(ours, theirs, atol=1e-6, rtol=0)     # measured: equal to the last bit
+    assert not torch.allclose(ours, torch.zeros(5, 3))

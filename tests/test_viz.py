@@ -183,6 +183,42 @@ def test_render_parts_validates(seat_back):
         viz.render_parts({"seat": trimesh.Trimesh()})
 
 
+def test_render_assembly_colours_parts_and_joint(seat_back):
+    parts = _open_parts(seat_back)
+    joint = trimesh.creation.box(extents=(0.3, 0.08, 0.08))          # a stand-in joint at the origin
+    img = viz.render_assembly(parts, joint, size=(240, 240))
+    assert np.array_equal(img, viz.render_assembly(parts, joint, size=(240, 240)))
+    near = lambda im, rgb: int((np.abs(im.astype(int) - np.round(np.asarray(rgb) * 255)).max(axis=2)  # noqa: E731
+                                < 40).sum())
+    alone = viz.render_assembly(parts, None, size=(240, 240))
+    # joint-coloured pixels come with the joint (measured 1327 with it, 220 without: margin 2x on 3x)
+    assert near(img, viz.JOINT_COLOR) > 3 * max(near(alone, viz.JOINT_COLOR), 100)
+    assert near(img, viz.part_color("seat")) > 1000                    # the parts are still drawn (5691)
+    only_joint = viz.render_assembly({}, joint, size=(64, 64), category="chair")
+    assert only_joint.shape == (64, 64, 3)
+    with pytest.raises(ValueError, match="nothing to render"):
+        viz.render_assembly({}, trimesh.Trimesh())
+    with pytest.raises(ValueError, match="joint must be"):
+        viz.render_assembly(parts, "joint")
+    with pytest.raises(ValueError, match="unknown category"):
+        viz.render_assembly(parts, joint, category="sofa")
+
+
+def test_render_mesh_single_colour_and_holes():
+    sphere = trimesh.creation.icosphere(subdivisions=2, radius=0.4)
+    img = viz.render_mesh(sphere, size=(128, 128))
+    bg = np.round(np.asarray(viz.BACKGROUND) * 255)
+    assert (np.abs(img.reshape(-1, 3) - bg).max(axis=1) > 30).mean() > 0.2     # measured 0.39
+    open_sphere = trimesh.Trimesh(sphere.vertices, sphere.faces[10:], process=False)
+    dark = lambda im: int((im.reshape(-1, 3).max(axis=1) < 60).sum())  # noqa: E731
+    holes = viz.render_mesh(open_sphere, loops=True, size=(128, 128))
+    assert dark(holes) > dark(viz.render_mesh(open_sphere, size=(128, 128))) + 50   # measured 130 vs 23
+    with pytest.raises(ValueError, match="color"):
+        viz.render_mesh(sphere, color=(2, 0, 0))
+    with pytest.raises(ValueError, match="trimesh"):
+        viz.render_mesh(np.zeros((3, 3)))
+
+
 # ----------------------------------------------------------------------------- points and samples
 
 def test_render_points_labels_and_colours(stool):

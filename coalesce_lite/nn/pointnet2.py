@@ -34,6 +34,7 @@ torch.Size([2, 128])
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 from typing import NamedTuple, Sequence
 
 import torch
@@ -43,7 +44,7 @@ from .._checks import check_seed
 
 __all__ = [
     "SASpec", "ENCODER_SPECS", "farthest_point_sample", "ball_query", "group_points",
-    "SetAbstraction", "PointNet2Encoder", "make_encoder",
+    "SetAbstraction", "PointNet2Encoder", "make_encoder", "reuse_farthest_points",
 ]
 
 
@@ -267,6 +268,51 @@ def _mlp(widths: Sequence[int], in_dim: int, device=None) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+_FPS_MEMO: dict | None = None
+
+
+@contextmanager
+def reuse_farthest_points():
+    """Inside this block every :class:`SetAbstraction` layer keeps its first FPS picks.
+
+    Farthest point sampling only compares distances, so it picks the same points
+    of a cloud after a uniform scale and a translation of that cloud (in exact
+    arithmetic; in float32 a near-tie could in principle flip). Test-time
+    optimisation moves each part by exactly such a transform and encodes the
+    parts again at every step, so it computes the picks once: inside the block a
+    layer reuses the picks it made for the first input of the same shape (keyed by
+    the layer and the input's shape). About a third of an encoder pass is FPS.
+
+    Only use it where every call of a layer sees the same clouds up to a scale and
+    a translation of each cloud (one batch row each): anything else gets wrong picks.
+
+    Example
+    -------
+    >>> enc = PointNet2Encoder(ENCODER_SPECS["lite"]["C"])
+    >>> xyz, nrm = torch.rand(1, 512, 3), torch.rand(1, 512, 3)
+    >>> with reuse_farthest_points():
+    ...     a = enc(xyz, nrm)
+    ...     b = enc(2.0 * xyz + 1.0, nrm)      # the picks of the first call are reused
+    >>> bool(torch.allclose(b, enc(2.0 * xyz + 1.0, nrm)))
+    True
+    """
+    global _FPS_MEMO
+    previous, _FPS_MEMO = _FPS_MEMO, {}
+    try:
+        yield
+    finally:
+        _FPS_MEMO = previous
+
+
+def _centers(layer, xyz: torch.Tensor, m: int) -> torch.Tensor:
+    if _FPS_MEMO is None:
+        return farthest_point_sample(xyz, m)
+    key = (id(layer), tuple(xyz.shape), str(xyz.device))
+    if key not in _FPS_MEMO:
+        _FPS_MEMO[key] = farthest_point_sample(xyz, m)
+    return _FPS_MEMO[key]
+
+
 class SetAbstraction(nn.Module):
     """One PointNet++ set abstraction layer, ``SA(n_centers, radius, k, widths)``.
 
@@ -341,7 +387,7 @@ class SetAbstraction(nn.Module):
         else:
             if self.n_centers > n:
                 raise ValueError(f"set abstraction needs at least n_centers={self.n_centers} points, got {n}")
-            centers = farthest_point_sample(xyz, self.n_centers)      # (B, M)
+            centers = _centers(self, xyz, self.n_centers)             # (B, M)
             new_xyz = group_points(xyz, centers)                       # (B, M, 3)
             idx = ball_query(xyz, new_xyz, self.radius, self.k)        # (B, M, k)
             local = group_points(xyz, idx) - new_xyz[:, :, None]       # (B, M, k, 3)
