@@ -55,7 +55,8 @@ torch thread, with the machine's other core busy: about 2.5 to 5 s for a
 chair, 2 to 4 s for a mug.
 
 Caveat (measured with the lite networks shipped at the time of writing): h
-falls (by 20 to 25 % on test mugs, 5 to 7 % on test chairs in 25 rounds), but
+falls (by 20 to 25 % on test mugs 4, 9, 14, by 9 to 21 % on test chairs 4, 9,
+14, 19, 24, 44 in 25 rounds, from the ground-truth placement), but
 the parts do not reliably move toward their ground-truth placement: from it,
 TTO moved them by 0.013 to 0.045 of the diagonal (relative RMS). Adam's
 normalised steps move each unknown by about ``lr_transform`` per step even

@@ -100,7 +100,7 @@ def test_cli_export(tmp_path, mugs, capsys):
 
 def test_shipped_training_times_are_within_the_budgets():
     """benchmarks/training_times.py sums each shipped network's logged epoch times; none is over
-    its budget (measured 14.8 and 3.2 of 20 min for alignment, 40.3 and 49.9 of 90 for joints)."""
+    its budget (measured 14.8 and 3.2 of 20 min for alignment, 58.0 and 49.9 of 90 for joints)."""
     import subprocess
     import sys
     from pathlib import Path
