@@ -44,7 +44,7 @@ ASSEMBLY_PANEL = (300, 300)  # pixels per assembly.png panel
 #: The assembled mixes: category -> part name -> generator seed of the object it comes from.
 #: All seeds are held out (``seed % 5 == 4``): the shipped networks never saw these shapes.
 MIXES = {
-    "chair": {"back": 4, "seat": 9, "leg": 14},
+    "chair": {"back": 19, "seat": 44, "leg": 59},
     "mug": {"body": 4, "handle": 9},
 }
 

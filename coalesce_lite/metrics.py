@@ -44,7 +44,7 @@ from .sampling import joint_focused_samples
 from .surface import boundary_distance, sample_surface, segmentation_boundary
 
 __all__ = ["JointVolume", "joint_volume_points", "eroded_occupancy", "iou",
-           "evaluate_joints", "evaluate_alignment"]
+           "evaluate_joints", "evaluate_alignment", "chamfer_distance", "light_field_distance"]
 
 N_SURFACE = 65536        # surface samples that decide which interior points are eroded-part material
 
@@ -317,3 +317,99 @@ def evaluate_alignment(model, data, *, split: str = "test", device="cpu", batch_
                        for p in range(len(names)) if np.any(e["label"] == p)}
     out.update(n_shapes=len(items), n_parts=int(len(e["t"])))
     return out
+
+
+# ----------------------------------------------------------------------------- shape metrics (paper tables)
+
+N_CHAMFER = 4096         # surface samples per shape for chamfer_distance
+
+
+def _chamfer_points(x, name: str, n_points: int, seed: int) -> np.ndarray:
+    """Area-uniform surface samples of a mesh, or a point array checked as it is."""
+    import trimesh
+
+    if isinstance(x, trimesh.Trimesh):
+        mesh = check_mesh(x, name)
+        area = mesh.area_faces
+        if not np.isfinite(area.sum()) or area.sum() <= 0:
+            raise ValueError(f"{name} has zero surface area: every face is degenerate")
+        rng = np.random.default_rng(seed)
+        face = rng.choice(len(area), size=n_points, p=area / area.sum())
+        u, v = rng.random(n_points), rng.random(n_points)
+        flip = u + v > 1
+        u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+        tri = mesh.triangles[face]
+        return tri[:, 0] + u[:, None] * (tri[:, 1] - tri[:, 0]) + v[:, None] * (tri[:, 2] - tri[:, 0])
+    if isinstance(x, np.ndarray):
+        points = check_points(x, name)
+        if len(points) == 0:
+            raise ValueError(f"{name} has no points")
+        return points
+    raise ValueError(f"{name} must be a trimesh.Trimesh or an (N, 3) array, got {type(x).__name__}")
+
+
+def chamfer_distance(mesh_a, mesh_b, n_points: int = N_CHAMFER, seed: int = 0) -> float:
+    """Symmetric Chamfer distance between two surfaces, in the convention of the paper's tables.
+
+    ``CD = mean_i min_j |a_i - b_j|^2 + mean_j min_i |a_i - b_j|^2``: squared
+    Euclidean distances, the mean over the points of each direction, the two
+    directions summed (not halved), as in IM-NET/BSP-Net evaluation and
+    :func:`coalesce_lite.losses.chamfer`. Each mesh is sampled at ``n_points``
+    area-uniform surface points (4096 by default; seeded, the same seed for
+    both, so identical meshes give exactly 0); nearest neighbours are exact
+    (``scipy.spatial.cKDTree``). The paper reports ``CD x 10^3`` for shapes
+    normalised to a unit bounding-box diagonal: multiply by 1000 to compare.
+
+    Sampling alone puts a floor under the value: two independent 4096-point
+    samples of the same unit-diagonal chair are 0.10e-3 to 0.15e-3 apart
+    (a mug, with more surface, 0.25e-3); the floor falls as ``1 / n_points``
+    (16384 points: 0.025e-3 to 0.04e-3 for chairs). For scale: the paper's
+    sine warp ``y += 0.02 sin(4 pi z)`` moves a chair by 0.19e-3.
+
+    Parameters
+    ----------
+    mesh_a, mesh_b : trimesh.Trimesh or (N, 3) float array
+        Meshes are sampled; point arrays are used as they are.
+    n_points : int
+        Surface samples per mesh.
+    seed : int
+        Seed of the surface sampling.
+
+    Returns
+    -------
+    float
+        In squared units of the input (unit-diagonal shapes: ~1e-4 .. 1e-3 for close shapes).
+
+    >>> import numpy as np
+    >>> chamfer_distance(np.zeros((1, 3)), np.array([[0.0, 0, 0], [0, 0, 2.0]]))  # 0 + (0 + 4) / 2
+    2.0
+    """
+    from ._checks import check_positive_int
+    n_points = check_positive_int(n_points, "n_points")
+    seed = check_seed(seed)
+    a = _chamfer_points(mesh_a, "mesh_a", n_points, seed)
+    b = _chamfer_points(mesh_b, "mesh_b", n_points, seed)
+    a_to_b, _ = cKDTree(b).query(a)
+    b_to_a, _ = cKDTree(a).query(b)
+    return float(np.mean(a_to_b ** 2) + np.mean(b_to_a ** 2))
+
+
+def light_field_distance(mesh_a, mesh_b) -> float:
+    """Light field distance (Chen et al. 2003) between two meshes or their descriptors.
+
+    A thin entry point to :func:`coalesce_lite.lightfield.light_field_distance`
+    (read that module for the method and where it differs from the original);
+    to evaluate many shapes, compute each one's
+    :func:`coalesce_lite.lightfield.light_field_descriptor` once and pass those.
+
+    Parameters
+    ----------
+    mesh_a, mesh_b : trimesh.Trimesh or coalesce_lite.lightfield.LightFieldDescriptor
+
+    Returns
+    -------
+    float
+        0 for identical shapes; not on the scale of the paper's tables.
+    """
+    from .lightfield import light_field_distance as _lfd
+    return _lfd(mesh_a, mesh_b)
