@@ -45,9 +45,9 @@ Conventions
   ``align=False`` the parts must already lie in the normalised frame the
   networks know (the object inside [-0.5, 0.5]^3): a part with a vertex
   outside [-1, 1]^3 is refused.
-- Stitching trouble (unmatched loops, a fallback to the unstitched joint), an
-  empty joint and skipped steps are warnings in :attr:`Assembly.warnings`,
-  never exceptions.
+- Stitching trouble (unmatched loops, a fallback to the unstitched joint, caps
+  over loops that no seam closes), an empty joint and skipped steps are
+  warnings in :attr:`Assembly.warnings`, never exceptions.
 
 >>> import data_gen
 >>> from coalesce_lite import erode
@@ -91,7 +91,8 @@ class Assembly:
     ----------
     mesh : trimesh.Trimesh
         The final mesh: the placed parts, the stitched joint and the seam rings
-        (or the parts and the unstitched joint when stitching fell back).
+        (or the parts and the unstitched joint when stitching fell back); loops that
+        no seam closes are capped (``stitch.caps``, one warning each).
     joint_mesh : trimesh.Trimesh
         The joint as it went into ``mesh`` (cut and blended when stitched; may be empty).
     transforms : dict of str to dict

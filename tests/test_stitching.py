@@ -16,8 +16,9 @@ from scipy.spatial import cKDTree
 import data_gen
 from coalesce_lite import boundary_loops, erode, erode_points
 from coalesce_lite.extraction import evaluate_field, extract_surface, joint_region
-from coalesce_lite.stitching import (LoopMatch, LoopMatching, _largest_cycle, blend_joint, cut_joint,
-                                     loop_cost, match_loop, match_loops, ring_faces, stitch)
+from coalesce_lite import stitching
+from coalesce_lite.stitching import (LoopMatch, LoopMatching, _largest_cycle, blend_joint, cap_holes, cut_joint,
+                                     is_manifold, loop_cost, match_loop, match_loops, ring_faces, stitch)
 
 VOXEL = 1.0 / 64
 
@@ -249,18 +250,22 @@ def test_stitch_closes_every_seam(case):
 
 
 def test_watertight_fraction_on_held_out_shapes():
-    # 5 mugs and 5 chairs of the test split: measured 5/10 watertight and consistently wound (mugs 9, 14;
-    # chairs 4, 19, 24); the others keep small unmatched part loops open (mugs 4, 19, 24: loops under a
-    # voxel; chair 14: a 6-vertex loop) or lose loops to the overlap/separation checks (chair 9).
-    closed = []
+    # 5 mugs and 5 chairs of the test split.  Seams alone close 6/10 (mugs 9, 14; chairs 4, 19, 24):
+    # mugs 4, 19, 24 keep part loops under a voxel unmatched, chair 9 loses three seat loops to the
+    # overlap/separation checks, chair 14 has a 6-vertex loop.  With the caps over what stays open all
+    # 10 are watertight, consistently wound, manifold and enclose a positive volume (measured 10/10).
+    closed, bare_closed = [], []
     for category in ("mug", "chair"):
         for seed in (4, 9, 14, 19, 24):
             parts, joint, result = _case(category, seed)
             out = stitch(parts, joint, matching=result)
-            assert not out.stats["fallback"] and out.stats["stitched"] >= 1
+            bare = stitch(parts, joint, matching=result, cap=False)
+            assert not out.stats["fallback"] and out.stats["stitched"] == bare.stats["stitched"] >= 5
             assert out.watertight == (out.stats["boundary_edges"] == 0 and out.mesh.is_winding_consistent)
-            closed.append(out.watertight)
-    assert np.mean(closed) >= 0.4
+            assert len(out.caps) == sum(w.endswith("no stitched seam closes it") for w in out.warnings)
+            closed.append(out.watertight and is_manifold(out.mesh) and out.mesh.is_volume)
+            bare_closed.append(bare.watertight)
+    assert np.mean(closed) >= 0.9 and np.mean(bare_closed) >= 0.5     # measured 1.0 and 0.6
 
 
 def test_hard_cases_warn_instead_of_raising(case):
@@ -268,21 +273,29 @@ def test_hard_cases_warn_instead_of_raising(case):
     first = result.matched[0]
     twice = LoopMatching(result.loops + [first], [])            # a loop claiming vertices already cut along
     out = stitch(parts, joint, matching=twice)
-    assert any("shares vertices with an earlier loop" in w for w in out.warnings)
-    assert out.stats["stitched"] == len(result.matched)
+    assert any("shares vertices with a loop already cut along" in w for w in out.warnings)
+    assert out.stats["stitched"] == len(result.matched) and out.watertight
     moved = {name: p.copy() for name, p in parts.items()}
     for p in moved.values():
         p.apply_translation([2.0, 0.0, 0.0])
     far = stitch(moved, joint)                                    # nothing matches: unstitched joint kept
-    assert far.stats["fallback"] and far.stats["stitched"] == 0 and not far.watertight
+    assert far.stats["fallback"] and far.stats["stitched"] == 0
     assert any("fell back to the unstitched joint" in w for w in far.warnings)
-    assert len(far.mesh.faces) == sum(len(p.faces) for p in parts.values()) + len(joint.faces)
+    # every part loop is capped (one fan triangle per loop edge); the closed joint needs none
+    loops = [loop for p in parts.values() for loop in boundary_loops(p)]
+    assert len(far.caps) == len(loops) and far.watertight and far.stats["manifold"]
+    assert len(far.mesh.faces) == (sum(len(p.faces) for p in parts.values()) + len(joint.faces)
+                                   + sum(len(loop) for loop in loops))
+    bare = stitch(moved, joint, cap=False)                      # without caps the part loops stay open
+    assert not bare.watertight and bare.caps == [] and bare.stats["boundary_edges"] == sum(map(len, loops))
     with pytest.raises(ValueError, match="matching must be a LoopMatching"):
         stitch(parts, joint, matching=[])
     with pytest.raises(ValueError, match="weight must be a positive number"):
         stitch(parts, joint, weight=0)
     with pytest.raises(ValueError, match="parts is empty"):
         stitch({}, joint)
+    with pytest.raises(ValueError, match="cap must be True or False"):
+        stitch(parts, joint, cap="yes")
 
 
 def test_stitch_deterministic(case):
@@ -313,3 +326,70 @@ def test_ring_faces_zip_two_loops_consistently():
     assert (10, 11) in directed and (11, 10) in directed       # joint loop 10 -> 11 -> 10 forward
     with pytest.raises(ValueError, match="part_index must have 2 entries"):
         ring_faces([0, 1, 2], [10, 11], [0])
+
+
+# ----------------------------------------------------------------------------- the fallback: caps, checks
+
+def _two_boxes_sharing(vertex_of_second: int):
+    """Two unit boxes, the second's vertex ``vertex_of_second`` merged onto the first's vertex 0."""
+    a, b = trimesh.creation.box(), trimesh.creation.box()
+    b.apply_translation([1.0, 1.0, 1.0])
+    both = trimesh.util.concatenate([a, b])
+    faces = np.where(both.faces == len(a.vertices) + vertex_of_second, 0, both.faces)
+    return trimesh.Trimesh(both.vertices, faces, process=False)
+
+
+def test_is_manifold_finds_shared_vertices_and_edges():
+    box = trimesh.creation.box()
+    assert is_manifold(box) and is_manifold(trimesh.creation.icosphere())
+    assert is_manifold(trimesh.Trimesh(box.vertices, box.faces[2:], process=False))   # open, still one fan each
+    assert not is_manifold(_two_boxes_sharing(0))               # two closed fans round one vertex
+    fin = np.concatenate([box.faces, [[box.faces[0, 0], box.faces[0, 1], 8]]])          # a third face on an edge
+    assert not is_manifold(trimesh.Trimesh(np.vstack([box.vertices, [[2.0, 0, 0]]]), fin, process=False))
+    assert not is_manifold(trimesh.Trimesh(box.vertices, [[0, 0, 1]], process=False))  # degenerate face
+    assert not is_manifold(trimesh.Trimesh())
+
+
+def test_cap_holes_closes_and_splits():
+    box = trimesh.creation.box()
+    side = np.all(np.isclose(box.face_normals, box.face_normals[0]), axis=1)
+    verts, faces, caps, left = cap_holes(box.vertices, box.faces[~side])      # one side (2 faces) missing
+    closed = trimesh.Trimesh(verts, faces, process=False)
+    assert caps == ["an open boundary of the mesh (4 vertices)"] and left == 0 and len(faces) == 14
+    assert closed.is_watertight and closed.is_winding_consistent and closed.is_volume
+    assert closed.volume == pytest.approx(1.0)                 # the cap lies in the missing side's plane
+    # two boxes sharing a vertex: watertight but not manifold; the vertex gets a copy per fan
+    shared = _two_boxes_sharing(0)
+    verts, faces, caps, left = cap_holes(shared.vertices, shared.faces)
+    split = trimesh.Trimesh(verts, faces, process=False)
+    assert caps == [] and len(verts) == len(shared.vertices) + 1 and is_manifold(split) and split.is_watertight
+    with pytest.raises(ValueError, match="faces index vertices outside"):
+        cap_holes(box.vertices, [[0, 1, 99]])
+    with pytest.raises(ValueError, match="verts must be a finite"):
+        cap_holes(box.vertices[:, :2], box.faces)
+    with pytest.raises(ValueError, match="faces must be an"):
+        cap_holes(box.vertices, box.faces.astype(float))
+
+
+def test_stitch_caps_what_stays_open():
+    # mug 4's two body slivers (36, 38 vertices) match nothing: each gets a fan cap, named in the warnings
+    parts, joint, result = _case("mug", 4)
+    out = stitch(parts, joint, matching=result)
+    assert [c.split(" (")[0] for c in out.caps] == ["part 'body', loop 3", "part 'body', loop 5"]
+    assert sum("capped with a fan" in w for w in out.warnings) == 2
+    assert out.watertight and out.stats["manifold"] and out.mesh.is_volume and out.stats["boundary_edges"] == 0
+    bare = stitch(parts, joint, matching=result, cap=False)
+    assert bare.stats["boundary_edges"] == out.stats["open_edges_before_caps"] == 36 + 38
+    assert len(out.mesh.faces) == len(bare.mesh.faces) + 36 + 38            # one fan triangle per loop edge
+    assert len(out.mesh.vertices) == len(bare.mesh.vertices) + 2            # one centroid per cap
+
+
+def test_coverage_gate(monkeypatch):
+    cyl = trimesh.creation.cylinder(radius=0.1, height=0.2, sections=32)
+    t = np.linspace(0, 2 * np.pi, 96, endpoint=False)
+    circle = np.stack([0.1 * np.cos(t), 0.1 * np.sin(t), np.full_like(t, 0.1)], axis=1)
+    normals = np.tile([0.0, 0.0, 1.0], (96, 1))
+    assert match_loop(circle, normals, cyl).coverage > 0.95       # measured 0.99
+    monkeypatch.setattr(stitching, "MIN_COVERAGE", 0.999)
+    gated = match_loop(circle, normals, cyl)
+    assert not gated.matched and "follows only" in gated.reason
