@@ -4,6 +4,7 @@
     coalesce-lite data build --category chair --count N --out DIR
     coalesce-lite train alignment|joints --category chair --data DIR [--epochs ...] [--out PATH]
     coalesce-lite evaluate alignment|joints --data DIR [--model PATH] [--out FILE.json]
+    coalesce-lite evaluate --category chair|mug --protocol gt|sine|jitter [--count N]
     coalesce-lite export CHECKPOINT [--out PATH]
     coalesce-lite assemble seat=a.obj back=b.ply leg=c.stl --category chair -o out.glb [--png out.png]
 """
@@ -69,19 +70,31 @@ def _parser() -> argparse.ArgumentParser:
                        help="torch CPU threads (default: %(default)s; on a shared 2-core machine "
                             "two threads were measured 2-30x slower than one)")
 
-    ev = sub.add_parser("evaluate", help="measure a trained network on a dataset's test split",
-                        description="Alignment: mean translation and relative scale errors next to "
-                                    "the mean-placement baseline. Joints: IoU in the dilated joint "
-                                    "volume for the network, the assembled shape (network or eroded "
-                                    "parts) and the eroded parts alone.")
-    ev.add_argument("kind", choices=["alignment", "joints"])
-    ev.add_argument("--data", required=True, help="dataset folder (its category picks the model)")
+    ev = sub.add_parser("evaluate", help="measure the networks, or the whole method, on held-out shapes",
+                        description="With a kind: measure one trained network on a dataset's test "
+                                    "split (alignment: translation and scale errors next to the "
+                                    "mean-placement baseline; joints: IoU in the dilated joint "
+                                    "volume for the network, the assembled shape and the eroded parts "
+                                    "alone). With --protocol: assemble held-out shapes under the "
+                                    "paper's protocols and write Chamfer and light field distances "
+                                    "of every stage and baseline as CSV and Markdown.")
+    ev.add_argument("kind", nargs="?", choices=["alignment", "joints"],
+                    help="a network to evaluate on --data (leave out with --protocol)")
+    ev.add_argument("--data", default=None, help="dataset folder (its category picks the model)")
     ev.add_argument("--model", default=None, metavar="PATH",
                     help="checkpoint to evaluate (default: the shipped pretrained network)")
     ev.add_argument("--split", default="test", choices=["test", "train"])
     ev.add_argument("--limit", type=int, default=None, help="only the first N shapes (joints)")
     ev.add_argument("--out", default=None, metavar="FILE", help="also write the results as JSON")
     ev.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: %(default)s)")
+    ev.add_argument("--category", default=None, choices=["chair", "mug"], help="with --protocol")
+    ev.add_argument("--protocol", default=None, choices=["gt", "sine", "jitter"],
+                    help="gt: ground-truth placement; sine: warped inputs and truth; jitter: "
+                         "random global scale and translation of the inputs")
+    ev.add_argument("--count", type=int, default=10, help="held-out shapes (default: %(default)s)")
+    ev.add_argument("--seed", type=int, default=0, help="protocol seed (default: %(default)s)")
+    ev.add_argument("--results", default="results", metavar="DIR",
+                    help="folder for <category>_<protocol>.csv and .md (default: %(default)s)")
 
     ex = sub.add_parser("export", help="strip a training checkpoint for shipping",
                         description="Copy a checkpoint without its optimizer state and stage-i "
@@ -165,11 +178,32 @@ def _assemble(args) -> int:
     return 0
 
 
+def _evaluate_protocol(args) -> int:
+    from .evaluation import evaluate_protocol, write_results
+    if args.kind is not None or args.data is not None:
+        raise ValueError("--protocol evaluates the whole method on generated held-out shapes: "
+                         "leave out the kind and --data")
+    if args.category is None:
+        raise ValueError("--protocol needs --category chair|mug")
+    result = evaluate_protocol(args.category, args.protocol, count=args.count, seed=args.seed,
+                               progress=True)
+    csv_path, md_path = write_results(result, args.results)
+    print(md_path.read_text(), end="")
+    print(f"wrote {csv_path} and {md_path}")
+    return 0
+
+
 def _evaluate(args) -> int:
     import json
     from pathlib import Path
 
     import torch
+
+    if args.protocol is not None:
+        return _evaluate_protocol(args)
+    if args.kind is None or args.data is None:
+        raise ValueError("evaluate needs a kind (alignment or joints) with --data DIR, "
+                         "or --category and --protocol")
 
     from . import metrics
     from .checkpoint import load_checkpoint

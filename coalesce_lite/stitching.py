@@ -841,26 +841,15 @@ def is_manifold(mesh) -> bool:
     >>> is_manifold(bowtie)                     # two boxes sharing a single vertex
     False
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
     faces = np.asarray(mesh.faces, dtype=np.int64).reshape(-1, 3)
     if len(faces) == 0:
         return False
     if np.any((faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 2] == faces[:, 0])):
         return False
-    n = int(faces.max()) + 1
-    # each corner (v; a, b) links the spoke v-a to the spoke v-b in v's fan
-    centre = faces.reshape(-1)
-    left = np.roll(faces, -1, axis=1).reshape(-1)
-    right = np.roll(faces, -2, axis=1).reshape(-1)
-    spokes, inverse = np.unique(np.concatenate([centre * n + left, centre * n + right]), return_inverse=True)
-    inverse = inverse.reshape(-1)
-    a, b = inverse[:len(centre)], inverse[len(centre):]
-    if np.bincount(np.concatenate([a, b]), minlength=len(spokes)).max() > 2:
+    centre, fan, spoke_faces = _fans(faces)
+    if spoke_faces.max() > 2:
         return False                               # an edge in three or more faces
-    graph = coo_matrix((np.ones(len(a)), (a, b)), shape=(len(spokes), len(spokes)))
-    fans = connected_components(graph, directed=False)[0]
-    return bool(fans == len(np.unique(centre)))
+    return bool(len(np.unique(fan)) == len(np.unique(centre)))     # one fan per vertex
 
 
 # ----------------------------------------------------------------------------- (v) the fallback: caps
@@ -870,6 +859,7 @@ def _fans(faces: np.ndarray):
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
     n = int(faces.max()) + 1
+    # each corner (v; a, b) links the spoke v-a to the spoke v-b in v's fan
     centre = faces.reshape(-1)
     left = np.roll(faces, -1, axis=1).reshape(-1)
     right = np.roll(faces, -2, axis=1).reshape(-1)

@@ -1,4 +1,5 @@
-"""Fixtures shared by the learning tests: one torch thread, and tiny training datasets."""
+"""Shared fixtures: one torch thread, tiny training datasets, a held-out chair and the sine warp."""
+import numpy as np
 import pytest
 import torch
 
@@ -32,3 +33,19 @@ def mugs(tmp_path_factory):
 def chairs(tmp_path_factory):
     """Five chairs with points and samples (2048 samples, 64^3 grid)."""
     return _tiny("chair", tmp_path_factory)
+
+
+def sine_warped(mesh, amplitude):
+    """The paper's sine warp (section 4.3) without its phase: y += amplitude * sin(4 pi z)."""
+    out = mesh.copy()
+    v = out.vertices.copy()
+    v[:, 1] += amplitude * np.sin(4 * np.pi * v[:, 2])
+    out.vertices = v
+    return out
+
+
+@pytest.fixture(scope="session")
+def chair():
+    """Held-out chair 4's mesh (shape metrics tests)."""
+    import data_gen
+    return data_gen.generate("chair", 4).mesh

@@ -6,6 +6,7 @@ import trimesh
 import data_gen
 from coalesce_lite import lightfield as lf
 from coalesce_lite.metrics import light_field_distance
+from conftest import sine_warped
 
 
 def transformed(mesh, rotation=np.eye(3), scale=1.0, shift=(0.0, 0.0, 0.0)):
@@ -14,17 +15,6 @@ def transformed(mesh, rotation=np.eye(3), scale=1.0, shift=(0.0, 0.0, 0.0)):
     return out
 
 
-def warped(mesh, amplitude):
-    out = mesh.copy()
-    v = out.vertices.copy()
-    v[:, 1] += amplitude * np.sin(4 * np.pi * v[:, 2])
-    out.vertices = v
-    return out
-
-
-@pytest.fixture(scope="module")
-def chair():
-    return data_gen.generate("chair", 4).mesh
 
 
 @pytest.fixture(scope="module")
@@ -94,11 +84,11 @@ def test_dodecahedron_symmetry_leaves_it_almost_unchanged(chair, chair_lfd):
     # measured 0.82, 0.23, 0.85 (in-plane rasterisation differences); the paper's smallest
     # warp gives 1.8 and another chair 12-14
     assert max(near) < 1.3
-    assert light_field_distance(chair_lfd, warped(chair, 0.02)) > 1.5 * max(near)
+    assert light_field_distance(chair_lfd, sine_warped(chair, 0.02)) > 1.5 * max(near)
 
 
 def test_grows_with_deformation(chair, chair_lfd):
-    values = [lf.light_field_distance(chair_lfd, lf.light_field_descriptor(warped(chair, a)))
+    values = [lf.light_field_distance(chair_lfd, lf.light_field_descriptor(sine_warped(chair, a)))
               for a in (0.02, 0.05, 0.1, 0.2)]
     # measured 1.81, 4.01, 6.71, 11.32: each step at least 1.5x the previous
     assert np.all(np.array(values[1:]) > 1.5 * np.array(values[:-1]))

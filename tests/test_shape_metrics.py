@@ -5,6 +5,7 @@ import trimesh
 
 import data_gen
 from coalesce_lite.metrics import _chamfer_points, chamfer_distance
+from conftest import sine_warped
 
 
 def brute_force(a, b):
@@ -12,18 +13,6 @@ def brute_force(a, b):
     return d2.min(axis=1).mean() + d2.min(axis=0).mean()
 
 
-def warped(mesh, amplitude):
-    """The paper's sine warp (section 4.3) y += amplitude * sin(4 pi z)."""
-    out = mesh.copy()
-    v = out.vertices.copy()
-    v[:, 1] += amplitude * np.sin(4 * np.pi * v[:, 2])
-    out.vertices = v
-    return out
-
-
-@pytest.fixture(scope="module")
-def chair():
-    return data_gen.generate("chair", 4).mesh
 
 
 def test_points_match_brute_force():
@@ -54,7 +43,7 @@ def test_identical_zero_symmetric_and_seeded(chair):
 def test_magnitude_matches_the_paper(chair):
     # The paper's warp of amplitude 0.02 moves a chair by CD x 10^3 = 0.191 (measured);
     # the paper's chair numbers are 0.18-0.74: the same convention and scale.
-    values = [chamfer_distance(chair, warped(chair, a)) * 1e3 for a in (0.005, 0.01, 0.02, 0.05)]
+    values = [chamfer_distance(chair, sine_warped(chair, a)) * 1e3 for a in (0.005, 0.01, 0.02, 0.05)]
     assert np.all(np.diff(values) > 0)  # measured 0.028, 0.076, 0.191, 0.576
     assert 0.12 < values[2] < 0.3
     # sampling floor: independent 4096-point samples of one chair, measured 0.146 (x 10^3)

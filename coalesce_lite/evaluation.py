@@ -1,0 +1,612 @@
+"""The paper's evaluation protocols in miniature (paper section 4, Tables 1-4).
+
+Every test shape is a held-out one (generator seeds with ``seed % 5 == 4``:
+4, 9, 14, ...). One protocol turns it into an *input* (eroded parts, the
+un-eroded parts for the naive baseline, a ground truth), deterministically
+from the shape seed and the protocol seed (:func:`protocol_input`):
+
+``gt``
+    The eroded parts at their ground-truth placement; the ground truth is the
+    shape's mesh (paper Tables 1 and 2).
+``sine``
+    ``y <- y + 0.02 sin(4 pi z + f)``, one ``f`` uniform in ``[-pi, pi]`` per
+    shape, applied to the input parts and to the ground truth alike (Table 3).
+    Before the warp, edges spanning more than :data:`SINE_MAX_DZ` in z are split
+    (conforming, no T-junctions, the surface unchanged), so that the warp bends
+    long flat faces too instead of moving only their corners.
+``jitter``
+    One random global scale in ``[0.9, 1.1]`` about the origin and one
+    translation in ``[-0.04, 0.04]^3``, applied to all input parts; the ground
+    truth is unchanged (Table 4).
+
+The methods evaluated on each input (:data:`METHODS`):
+
+``before_opt``, ``after_opt``, ``stitched``
+    The three stages of :func:`coalesce_lite.assembly.assemble` (Table 1): the
+    placed parts with the raw joint; the optimised parts with the optimised
+    joint (both simply concatenated); the stitched mesh. ``gt`` and ``sine``
+    assemble with ``align=False`` (the given placement), ``jitter`` with
+    ``align=True`` (the alignment network places the parts).
+``stitched_no_tto``
+    The same assembly without test-time optimisation (``tto_rounds=0``): the
+    network's joint stitched as it comes, the TTO ablation.
+``eroded``
+    The eroded parts alone, as placed in the input (what erosion leaves).
+``naive``
+    The original, un-eroded parts under the same input transform, simply placed:
+    as given under ``gt`` and ``sine``, and moved by the method's per-part
+    transforms (``Assembly.transforms``) under ``jitter``. Under ``gt`` this is
+    the ground truth itself (Chamfer distance 0): the baseline is only
+    informative when the placement has to be found.
+
+Trained baselines that do not exist yet (the entire-shape IM-NET, the joint
+network on un-eroded parts) plug in through ``methods=``: a mapping of name to
+a callable ``(parts, inp) -> trimesh.Trimesh`` with ``parts`` the eroded input
+parts and ``inp`` the whole :class:`ProtocolInput`.
+
+The metrics per (shape, method) are in :data:`COLUMNS`: Chamfer distance x 10^3
+(:func:`coalesce_lite.metrics.chamfer_distance` at :data:`N_CHAMFER` points,
+whose sampling floor is 4x lower than at the metric's default 4096), light field
+distance (each mesh rendered once, :mod:`coalesce_lite.lightfield`), watertight
+(``mesh.is_watertight``), manifold (:func:`coalesce_lite.stitching.is_manifold`),
+and the joint boundary gap: the mean distance from the boundary-loop vertices
+of the placed parts to the joint mesh of that stage (NaN where no joint).
+
+>>> result = evaluate_protocol("mug", "gt", count=1, tto_rounds=2, resolution=64,
+...                            progress=False)                          # doctest: +SKIP
+>>> result.means["stitched"]["chamfer_x1e3"]                          # doctest: +SKIP
+>>> write_results(result, "results")                                  # doctest: +SKIP
+"""
+from __future__ import annotations
+
+import csv
+import io
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from ._checks import check_positive_int, check_seed
+
+__all__ = ["PROTOCOLS", "METHODS", "COLUMNS", "ProtocolInput", "EvaluationResult", "held_out_seeds",
+           "protocol_input", "sine_warp", "evaluate_protocol", "write_results", "read_rows",
+           "joint_gap", "command_line"]
+
+PROTOCOLS = ("gt", "sine", "jitter")
+#: The built-in methods, in table order.
+METHODS = ("before_opt", "after_opt", "stitched", "stitched_no_tto", "eroded", "naive")
+#: The columns of a row (and of the CSV), in order.
+COLUMNS = ("category", "protocol", "shape_seed", "method", "chamfer_x1e3", "lfd", "watertight",
+           "manifold", "joint_gap", "seconds_method", "seconds_chamfer", "seconds_lfd")
+#: The columns averaged over shapes (booleans give the fraction that pass).
+MEAN_COLUMNS = ("chamfer_x1e3", "lfd", "watertight", "manifold", "joint_gap",
+                "seconds_method", "seconds_chamfer", "seconds_lfd")
+N_CHAMFER = 16384        # surface samples per mesh for the Chamfer distance
+SINE_AMPLITUDE = 0.02
+SINE_FREQUENCY = 4 * math.pi
+SINE_MAX_DZ = 0.02       # edges longer than this in z are split before the sine warp
+JITTER_SCALE = (0.9, 1.1)
+JITTER_SHIFT = 0.04
+_PROTOCOL_CODE = {"gt": 0, "sine": 1, "jitter": 2}
+#: The settings that ``coalesce-lite evaluate`` uses (the Markdown names any others).
+DEFAULT_SETTINGS = {"tto_rounds": 25, "resolution": 128, "n_chamfer": N_CHAMFER}
+
+
+@dataclass
+class ProtocolInput:
+    """One test shape turned into an input by a protocol.
+
+    Attributes
+    ----------
+    shape : data_gen.LabeledShape
+        The held-out shape, untouched.
+    protocol : str
+        ``"gt"``, ``"sine"`` or ``"jitter"``.
+    parts : dict of str to trimesh.Trimesh
+        The eroded parts, transformed by the protocol (the method's input).
+    originals : dict of str to trimesh.Trimesh
+        The un-eroded parts (``shape.part_mesh``) under the same transform.
+    ground_truth : trimesh.Trimesh
+        The shape's mesh (warped under ``sine``).
+    params : dict
+        ``{"phase": f}`` for ``sine``; ``{"scale": s, "translation": (3,) float64}`` for
+        ``jitter``; empty for ``gt``.
+    """
+
+    shape: object
+    protocol: str
+    parts: dict
+    originals: dict
+    ground_truth: trimesh.Trimesh
+    params: dict = field(default_factory=dict)
+
+    @property
+    def category(self) -> str:
+        return self.shape.category
+
+
+@dataclass
+class EvaluationResult:
+    """What :func:`evaluate_protocol` returns.
+
+    Attributes
+    ----------
+    category, protocol : str
+    count, seed : int
+        Number of shapes; protocol seed.
+    methods : list of str
+        Method names in table order (built-in ones, then the extra ones).
+    rows : list of dict
+        One per (shape, method), keys :data:`COLUMNS`. Floats (NaN where a value does not
+        apply), booleans for ``watertight`` and ``manifold``.
+    means : dict of str to dict
+        Per method, the mean of each of :data:`MEAN_COLUMNS` over the shapes (NaN values
+        left out; the booleans' mean is the fraction that pass).
+    settings : dict
+        The assembly settings (``tto_rounds``, ``resolution``) and ``n_chamfer``.
+    warnings : dict of int to list of str
+        The assembly's warnings per shape seed.
+    """
+
+    category: str
+    protocol: str
+    count: int
+    seed: int
+    methods: list
+    rows: list
+    means: dict
+    settings: dict
+    warnings: dict = field(default_factory=dict)
+
+    @property
+    def command(self) -> str:
+        """The command line that produces this result (see :func:`command_line`)."""
+        return command_line(self.category, self.protocol, self.count, self.seed)
+
+
+# ----------------------------------------------------------------------------- checks
+
+def _check_category(category) -> str:
+    import data_gen
+    if category not in data_gen.CATEGORIES:
+        raise ValueError(f"category must be one of {list(data_gen.CATEGORIES)}, got {category!r}")
+    return category
+
+
+def _check_protocol(protocol) -> str:
+    if protocol not in PROTOCOLS:
+        raise ValueError(f"protocol must be one of {list(PROTOCOLS)}, got {protocol!r}")
+    return protocol
+
+
+def _check_methods(methods) -> dict:
+    if methods is None:
+        return {}
+    if not isinstance(methods, Mapping):
+        raise ValueError(f"methods must be a dict of name to callable (parts, inp) -> mesh, "
+                         f"got {type(methods).__name__}")
+    for name, fn in methods.items():
+        if not isinstance(name, str) or not name or name in METHODS:
+            raise ValueError(f"methods: {name!r} is not a new method name (built-in: {list(METHODS)})")
+        if not callable(fn):
+            raise ValueError(f"methods[{name!r}] must be callable, got {type(fn).__name__}")
+    return dict(methods)
+
+
+# ----------------------------------------------------------------------------- protocol inputs
+
+def held_out_seeds(count: int) -> list:
+    """The generator seeds of the first ``count`` held-out shapes: 4, 9, 14, ...
+
+    >>> held_out_seeds(3)
+    [4, 9, 14]
+    """
+    count = check_positive_int(count, "count")
+    return [5 * i + 4 for i in range(count)]
+
+
+def _split_long_z(vertices: np.ndarray, faces: np.ndarray, max_dz: float):
+    """Split every edge spanning more than ``max_dz`` in z at its midpoint, conformingly.
+
+    Old vertices keep their indices (new ones are appended); a face with k split
+    edges becomes k + 1 triangles with the same orientation; two faces sharing an
+    edge share its midpoint, so a closed mesh stays closed and open boundaries
+    keep their loops.
+    """
+    v, f = np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
+    while len(f):
+        edges = np.sort(np.stack([f, np.roll(f, -1, axis=1)], axis=2).reshape(-1, 2), axis=1)  # (3F, 2)
+        long = np.abs(v[edges[:, 0], 2] - v[edges[:, 1], 2]) > max_dz
+        if not long.any():
+            break
+        unique, inverse = np.unique(edges[long], axis=0, return_inverse=True)
+        mid = np.full(len(edges), -1, dtype=np.int64)
+        mid[long] = len(v) + inverse.reshape(-1)
+        mid = mid.reshape(-1, 3)                 # mid[:, k]: midpoint of edge (f[:, k], f[:, k+1])
+        v = np.vstack([v, 0.5 * (v[unique[:, 0]] + v[unique[:, 1]])])
+        split = mid >= 0
+        n = split.sum(axis=1)
+        # roll each face so that its pattern is canonical: 1 split on edge 0, 2 splits on edges 0 and 1
+        first = np.argmax(split, axis=1)
+        unsplit = np.argmin(split, axis=1)
+        roll = np.where(n == 1, first, np.where(n == 2, (unsplit + 1) % 3, 0))
+        idx = (np.arange(3)[None, :] + roll[:, None]) % 3
+        a, b, c = np.take_along_axis(f, idx, axis=1).T
+        m0, m1, m2 = np.take_along_axis(mid, idx, axis=1).T
+        new = [np.stack([a, b, c], 1)[n == 0]]
+        one = n == 1
+        new += [np.stack([a, m0, c], 1)[one], np.stack([m0, b, c], 1)[one]]
+        two = n == 2
+        new += [np.stack([m0, b, m1], 1)[two], np.stack([a, m0, m1], 1)[two], np.stack([a, m1, c], 1)[two]]
+        three = n == 3
+        new += [np.stack([a, m0, m2], 1)[three], np.stack([m0, b, m1], 1)[three],
+                np.stack([m2, m1, c], 1)[three], np.stack([m0, m1, m2], 1)[three]]
+        f = np.concatenate(new)
+    return v, f
+
+
+def sine_warp(mesh, phase: float, *, amplitude: float = SINE_AMPLITUDE, max_dz: float = SINE_MAX_DZ):
+    """The paper's sine warp ``y <- y + amplitude sin(4 pi z + phase)`` of a mesh.
+
+    Edges longer than ``max_dz`` in z are first split at their midpoints (the
+    surface does not change, old vertices keep their indices), then every
+    vertex is moved; between two vertices the warp is linear, which ``max_dz = 0.02``
+    keeps within ``amplitude (4 pi max_dz)^2 / 8 ~ 1.6e-4`` of the true warp (a squared
+    error of 3e-8, far below the Chamfer distances compared).
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+    phase : float
+        ``f`` of the paper, in radians.
+    amplitude : float, default 0.02
+    max_dz : float, default 0.02
+
+    Returns
+    -------
+    trimesh.Trimesh
+        A new mesh (``process=False``): vertices (V', 3) float64 with V' >= V, the first V
+        being the input's vertices warped.
+
+    >>> box = trimesh.creation.box()
+    >>> warped = sine_warp(box, 0.0)
+    >>> bool(np.allclose(warped.vertices[:8, [0, 2]], box.vertices[:, [0, 2]])), warped.is_watertight
+    (True, True)
+    """
+    verts, faces = _split_long_z(mesh.vertices, mesh.faces, float(max_dz))
+    verts = verts.copy()
+    verts[:, 1] += amplitude * np.sin(SINE_FREQUENCY * verts[:, 2] + float(phase))
+    return trimesh.Trimesh(verts, faces, process=False)
+
+
+def _moved(mesh: trimesh.Trimesh, scale: float, translation) -> trimesh.Trimesh:
+    return trimesh.Trimesh(np.asarray(mesh.vertices) * scale + np.asarray(translation),
+                           np.asarray(mesh.faces).copy(), process=False)
+
+
+def protocol_input(category: str, shape_seed: int, protocol: str, seed: int = 0, *,
+                   shape=None) -> ProtocolInput:
+    """Turn one shape into a protocol's input, deterministically from (shape seed, protocol seed).
+
+    Parameters
+    ----------
+    category : {"chair", "mug"}
+    shape_seed : int
+        Generator seed (``data_gen.generate(category, shape_seed)``); held-out shapes have
+        ``shape_seed % 5 == 4``, but any seed is accepted.
+    protocol : {"gt", "sine", "jitter"}
+    seed : int, default 0
+        Protocol seed: with the shape seed it fixes the phase (``sine``) or the scale and
+        translation (``jitter``).
+    shape : data_gen.LabeledShape, optional
+        The generated shape, when the caller has it already.
+
+    Returns
+    -------
+    ProtocolInput
+
+    >>> inp = protocol_input("mug", 4, "jitter")                           # doctest: +SKIP
+    >>> 0.9 <= inp.params["scale"] <= 1.1                                  # doctest: +SKIP
+    True
+    """
+    import data_gen
+    from .erosion import erode
+
+    category = _check_category(category)
+    protocol = _check_protocol(protocol)
+    shape_seed, seed = check_seed(shape_seed), check_seed(seed)
+    if shape is None:
+        shape = data_gen.generate(category, shape_seed)
+    eroded = erode(shape.mesh, shape.face_labels, shape.part_names)
+    originals = {name: shape.part_mesh(name) for name in eroded}
+    rng = np.random.default_rng([seed, shape_seed, _PROTOCOL_CODE[protocol]])
+    params, truth = {}, shape.mesh
+    if protocol == "sine":
+        phase = float(rng.uniform(-math.pi, math.pi))
+        params = {"phase": phase}
+        eroded = {k: sine_warp(m, phase) for k, m in eroded.items()}
+        originals = {k: sine_warp(m, phase) for k, m in originals.items()}
+        truth = sine_warp(shape.mesh, phase)
+    elif protocol == "jitter":
+        scale = float(rng.uniform(*JITTER_SCALE))
+        translation = rng.uniform(-JITTER_SHIFT, JITTER_SHIFT, size=3)
+        params = {"scale": scale, "translation": translation}
+        eroded = {k: _moved(m, scale, translation) for k, m in eroded.items()}
+        originals = {k: _moved(m, scale, translation) for k, m in originals.items()}
+    return ProtocolInput(shape=shape, protocol=protocol, parts=eroded, originals=originals,
+                         ground_truth=truth, params=params)
+
+
+# ----------------------------------------------------------------------------- metrics
+
+def _concatenate(meshes) -> trimesh.Trimesh:
+    meshes = [m for m in meshes if len(m.faces)]
+    offsets = np.cumsum([0] + [len(m.vertices) for m in meshes])[:-1]
+    return trimesh.Trimesh(np.concatenate([m.vertices for m in meshes]),
+                           np.concatenate([m.faces + o for m, o in zip(meshes, offsets)]), process=False)
+
+
+def joint_gap(parts, joint_mesh) -> float:
+    """Mean distance from the parts' boundary-loop vertices to the joint's surface.
+
+    Parameters
+    ----------
+    parts : dict of str to trimesh.Trimesh
+        Placed eroded parts (open along their cuts).
+    joint_mesh : trimesh.Trimesh or None
+
+    Returns
+    -------
+    float
+        NaN when there is no joint (None or no faces) or no part has an open boundary.
+
+    >>> box = trimesh.creation.box()
+    >>> open_box = trimesh.Trimesh(box.vertices, box.faces[2:], process=False)
+    >>> round(joint_gap({"body": open_box}, box), 6)
+    0.0
+    """
+    from .erosion import boundary_loops
+
+    if joint_mesh is None or len(joint_mesh.faces) == 0:
+        return math.nan
+    points = [np.asarray(m.vertices)[loop] for m in parts.values() for loop in boundary_loops(m)]
+    if not points:
+        return math.nan
+    _, distance, _ = trimesh.proximity.closest_point(joint_mesh, np.concatenate(points))
+    return float(np.mean(distance))
+
+
+def _outputs(inp: ProtocolInput, result) -> dict:
+    """(mesh, joint gap) of every built-in method for one assembled input."""
+    stages = result.stages
+    before = _concatenate(list(stages["aligned"].values()) + [stages["raw_joint"]])
+    after = _concatenate(list(result.parts.values()) + [stages["optimized_joint"]])
+    if inp.protocol == "jitter":
+        naive = [_moved(m, result.transforms[k]["scale"], result.transforms[k]["translation"])
+                 for k, m in inp.originals.items()]
+    else:
+        naive = list(inp.originals.values())
+    return {"before_opt": (before, joint_gap(stages["aligned"], stages["raw_joint"])),
+            "after_opt": (after, joint_gap(result.parts, stages["optimized_joint"])),
+            "stitched": (result.mesh, joint_gap(result.parts, result.joint_mesh)),
+            "eroded": (_concatenate(inp.parts.values()), math.nan),
+            "naive": (_concatenate(naive), math.nan)}
+
+
+def _row(inp, method, mesh, gap, truth_lfd, seconds_method, n_chamfer) -> dict:
+    from .lightfield import light_field_descriptor, light_field_distance
+    from .metrics import chamfer_distance
+    from .stitching import is_manifold
+
+    t = time.perf_counter()
+    cd = chamfer_distance(mesh, inp.ground_truth, n_points=n_chamfer) * 1e3
+    t_cd = time.perf_counter() - t
+    t = time.perf_counter()
+    lfd = light_field_distance(light_field_descriptor(mesh), truth_lfd)
+    t_lfd = time.perf_counter() - t
+    return {"category": inp.category, "protocol": inp.protocol, "shape_seed": int(inp.shape.seed),
+            "method": method, "chamfer_x1e3": float(cd), "lfd": float(lfd),
+            "watertight": bool(mesh.is_watertight), "manifold": bool(is_manifold(mesh)),
+            "joint_gap": float(gap), "seconds_method": float(seconds_method),
+            "seconds_chamfer": t_cd, "seconds_lfd": t_lfd}
+
+
+def _means(rows: list, methods: list) -> dict:
+    out = {}
+    for method in methods:
+        mine = [r for r in rows if r["method"] == method]
+        out[method] = {}
+        for col in MEAN_COLUMNS:
+            values = np.array([float(r[col]) for r in mine], dtype=np.float64)
+            values = values[np.isfinite(values)]
+            out[method][col] = float(values.mean()) if len(values) else math.nan
+    return out
+
+
+def evaluate_protocol(category, protocol, *, count: int = 10, seed: int = 0, model=None,
+                      progress: bool = True, methods=None, tto_rounds: int = 25, resolution: int = 128,
+                      n_chamfer: int = N_CHAMFER) -> EvaluationResult:
+    """Evaluate the method's stages and the baselines on the first ``count`` held-out shapes.
+
+    Parameters
+    ----------
+    category : {"chair", "mug"}
+    protocol : {"gt", "sine", "jitter"}
+    count : int >= 1, default 10
+        Shapes: the held-out seeds 4, 9, 14, ... (:func:`held_out_seeds`).
+    seed : int, default 0
+        Protocol seed (phases, scales, translations) and the assembly's seed.
+    model : (AlignmentNet, JointSynthesisNet), optional
+        Default: the shipped networks, loaded once.
+    progress : bool, default True
+        A tqdm bar over the shapes.
+    methods : dict of str to callable, optional
+        Extra methods (trained baselines): ``fn(parts, inp) -> trimesh.Trimesh`` with
+        ``parts`` the eroded input parts and ``inp`` the :class:`ProtocolInput`.
+    tto_rounds, resolution : int
+        Passed to :func:`coalesce_lite.assembly.assemble` (its defaults: 25, 128).
+    n_chamfer : int, default 16384
+        Surface samples per mesh for the Chamfer distance.
+
+    Returns
+    -------
+    EvaluationResult
+        ``count * (6 + len(methods))`` rows.
+
+    Raises
+    ------
+    ValueError
+        Unknown category or protocol, ``count < 1``, a bad seed, a bad ``methods``;
+        ``assemble`` raises for a bad model or settings.
+    """
+    import data_gen
+    from tqdm.auto import tqdm
+
+    from .assembly import assemble
+    from .lightfield import light_field_descriptor
+    from .pretrained import load_pretrained
+
+    category = _check_category(category)
+    protocol = _check_protocol(protocol)
+    count = check_positive_int(count, "count")
+    seed = check_seed(seed)
+    extra = _check_methods(methods)
+    n_chamfer = check_positive_int(n_chamfer, "n_chamfer")
+    if model is None:
+        model = (load_pretrained("alignment", category)[0], load_pretrained("joints", category)[0])
+    names = list(METHODS) + list(extra)
+    rows, warnings = [], {}
+    for shape_seed in tqdm(held_out_seeds(count), desc=f"{category}/{protocol}", disable=not progress):
+        shape = data_gen.generate(category, shape_seed)
+        inp = protocol_input(category, shape_seed, protocol, seed, shape=shape)
+        t = time.perf_counter()
+        result = assemble(inp.parts, category, model=model, align=(protocol == "jitter"),
+                          tto_rounds=tto_rounds, resolution=resolution, seed=seed)
+        t_assemble = time.perf_counter() - t
+        warnings[shape_seed] = list(result.warnings)
+        outputs = {k: (mesh, gap, t_assemble if k in METHODS[:3] else 0.0)
+                   for k, (mesh, gap) in _outputs(inp, result).items()}
+        t = time.perf_counter()
+        plain = assemble(inp.parts, category, model=model, align=(protocol == "jitter"),
+                         tto_rounds=0, resolution=resolution, seed=seed)
+        outputs["stitched_no_tto"] = (plain.mesh, joint_gap(plain.parts, plain.joint_mesh),
+                                      time.perf_counter() - t)
+        for name, fn in extra.items():
+            t = time.perf_counter()
+            mesh = fn(inp.parts, inp)
+            if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+                raise ValueError(f"method {name!r} returned {type(mesh).__name__} for shape {shape_seed}, "
+                                 "not a non-empty trimesh.Trimesh")
+            outputs[name] = (mesh, math.nan, time.perf_counter() - t)
+        truth_lfd = light_field_descriptor(inp.ground_truth)
+        for name in names:
+            mesh, gap, seconds = outputs[name]
+            rows.append(_row(inp, name, mesh, gap, truth_lfd, seconds, n_chamfer))
+    return EvaluationResult(category=category, protocol=protocol, count=count, seed=seed, methods=names,
+                            rows=rows, means=_means(rows, names),
+                            settings={"tto_rounds": tto_rounds, "resolution": resolution,
+                                      "n_chamfer": n_chamfer},
+                            warnings=warnings)
+
+
+# ----------------------------------------------------------------------------- files
+
+def command_line(category: str, protocol: str, count: int, seed: int = 0) -> str:
+    """The ``coalesce-lite evaluate`` command of an evaluation (``--seed`` only when not 0).
+
+    >>> command_line("mug", "gt", 5)
+    'coalesce-lite evaluate --category mug --protocol gt --count 5'
+    """
+    line = f"coalesce-lite evaluate --category {category} --protocol {protocol} --count {count}"
+    return line + (f" --seed {seed}" if seed else "")
+
+
+def _format(value) -> str:
+    if isinstance(value, (bool, np.bool_)):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return "nan" if math.isnan(value) else repr(value)
+    return str(value)
+
+
+def _markdown(result: EvaluationResult) -> str:
+    lines = [f"`{result.command}`", ""]
+    if result.settings != DEFAULT_SETTINGS:
+        lines += ["Settings not reachable from that command: "
+                  + ", ".join(f"{k}={v}" for k, v in result.settings.items()), ""]
+    seeds = ", ".join(str(s) for s in held_out_seeds(result.count))
+    lines += [f"{result.category}, protocol `{result.protocol}`, {result.count} held-out shapes (seeds "
+              f"{seeds}), protocol seed {result.seed}. Means over the shapes; watertight and manifold "
+              "are the fractions that pass; LFD is on this library's scale, not the paper's; seconds "
+              "are per shape (the method's: one assembly, shared by its three stages).", "",
+              "| method | CD x10^3 | LFD | watertight | manifold | joint gap | s method | s CD | s LFD |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    formats = [("chamfer_x1e3", ".3f"), ("lfd", ".2f"), ("watertight", ".2f"), ("manifold", ".2f"),
+               ("joint_gap", ".4f"), ("seconds_method", ".2f"), ("seconds_chamfer", ".3f"),
+               ("seconds_lfd", ".2f")]
+    for method in result.methods:
+        m = result.means[method]
+        cells = ["-" if math.isnan(m[key]) else format(m[key], fmt) for key, fmt in formats]
+        lines.append(f"| {method} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_results(result: EvaluationResult, folder) -> tuple:
+    """Write ``<category>_<protocol>.csv`` (per-shape rows) and ``.md`` (the means), atomically.
+
+    Parameters
+    ----------
+    result : EvaluationResult
+    folder : str or Path
+        Created when missing.
+
+    Returns
+    -------
+    (Path, Path)
+        The CSV and the Markdown file.
+    """
+    from data_gen.io import atomic_write
+
+    if not isinstance(result, EvaluationResult):
+        raise ValueError(f"result must be an EvaluationResult, got {type(result).__name__}")
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    text = io.StringIO()
+    writer = csv.writer(text, lineterminator="\n")
+    writer.writerow(COLUMNS)
+    for row in result.rows:
+        writer.writerow([_format(row[c]) for c in COLUMNS])
+    stem = f"{result.category}_{result.protocol}"
+    csv_path = atomic_write(folder / f"{stem}.csv", lambda f: f.write(text.getvalue().encode()))
+    md_path = atomic_write(folder / f"{stem}.md", lambda f: f.write(_markdown(result).encode()))
+    return csv_path, md_path
+
+
+def read_rows(path) -> list:
+    """Read the rows of a CSV written by :func:`write_results` back, with their types.
+
+    Returns
+    -------
+    list of dict
+        Keys :data:`COLUMNS`; ``shape_seed`` int, ``watertight`` and ``manifold`` bool,
+        the other numbers float, ``category``, ``protocol``, ``method`` str.
+    """
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        if tuple(reader.fieldnames or ()) != COLUMNS:
+            raise ValueError(f"{path} is not an evaluation CSV: its columns are {reader.fieldnames}")
+        rows = []
+        for raw in reader:
+            row = dict(raw)
+            row["shape_seed"] = int(row["shape_seed"])
+            for col in ("watertight", "manifold"):
+                row[col] = row[col] == "true"
+            for col in COLUMNS[4:]:
+                if col not in ("watertight", "manifold"):
+                    row[col] = float(row[col])
+            rows.append(row)
+    return rows
