@@ -72,7 +72,8 @@ from ._checks import check_network, check_positive_int, check_seed
 from .erosion import boundary_loops
 from .surface import boundary_distance
 
-__all__ = ["Assembly", "assemble", "part_points", "N_POINTS", "N_LOCAL", "MAX_COORDINATE"]
+__all__ = ["Assembly", "assemble", "part_points", "parts_from", "loop_gaps", "N_POINTS", "N_LOCAL",
+           "MAX_COORDINATE"]
 
 #: Points per part fed to the networks, and the local-branch prefix (nearest the joint).
 N_POINTS = 2048
@@ -125,6 +126,35 @@ class Assembly:
     parts: dict = field(default_factory=dict)
     tto: object = None
     stitch: object = None
+
+    def pieces(self) -> list:
+        """The connected pieces of :attr:`mesh`, largest first, and the parts each one holds.
+
+        A watertight result can still be several closed pieces (a part capped apart from its
+        joint, a joint sheet on its own): this says which.
+
+        Returns
+        -------
+        list of (int, list of str)
+            Per piece: its face count and the names of the parts with a vertex on it
+            (empty for a piece of joint only).
+        """
+        from scipy.spatial import cKDTree
+
+        mesh = self.mesh
+        if len(mesh.faces) == 0:
+            return []
+        labels = trimesh.graph.connected_component_labels(mesh.face_adjacency, node_count=len(mesh.faces))
+        vertex_piece = np.full(len(mesh.vertices), -1)
+        vertex_piece[np.asarray(mesh.faces).ravel()] = np.repeat(labels, 3)
+        tree = cKDTree(np.asarray(mesh.vertices))
+        holds = {}
+        for name, part in self.parts.items():
+            _, index = tree.query(np.asarray(part.vertices))
+            for piece in np.unique(vertex_piece[index]):
+                holds.setdefault(int(piece), []).append(name)
+        sizes = np.bincount(labels)
+        return [(int(sizes[k]), holds.get(int(k), [])) for k in np.argsort(-sizes, kind="stable")]
 
 
 # ----------------------------------------------------------------------------- checks
@@ -235,6 +265,92 @@ def part_points(mesh, n: int = N_POINTS, seed=0):
     else:
         distance = np.full(n, np.inf)
     return points.astype(np.float32), normals.astype(np.float32), distance
+
+
+def parts_from(category: str, sources) -> dict:
+    """Eroded parts taken from different generated objects: ``{name: seed}`` in, ``{name: mesh}`` out.
+
+    Each part is cut out of its own object (``data_gen.generate(category, seed)``) and eroded
+    there (:func:`coalesce_lite.erosion.erode`, the category's tau), so it arrives where it was
+    in that object: what :func:`assemble` with ``align=True`` expects from parts of different
+    objects.
+
+    Parameters
+    ----------
+    category : {"chair", "mug"}
+    sources : dict of str to int
+        Part name -> generator seed (held-out seeds have ``seed % 5 == 4``).
+
+    Returns
+    -------
+    dict of str to trimesh.Trimesh
+
+    Raises
+    ------
+    ValueError
+        Unknown category or part name, a bad seed, an object that lacks the part.
+
+    Examples
+    --------
+    >>> parts = parts_from("mug", {"body": 4, "handle": 9})
+    >>> sorted(parts)
+    ['body', 'handle']
+    """
+    import data_gen
+
+    from .erosion import erode
+
+    names = _check_category(category)
+    if not isinstance(sources, Mapping) or not sources:
+        raise ValueError(f"sources must be a non-empty dict of part name -> seed, got {sources!r}")
+    parts = {}
+    for name, seed in sources.items():
+        if name not in names:
+            raise ValueError(f"unknown part name {name!r}: the category's parts are {list(names)}")
+        shape = data_gen.generate(category, check_seed(seed))
+        if name not in shape.present_parts:
+            raise ValueError(f"{category} {seed} has no {name!r}: choose another seed")
+        parts[name] = erode(shape.mesh, shape.face_labels, shape.part_names)[name]
+    return parts
+
+
+def loop_gaps(parts, joint_mesh) -> dict:
+    """Per part, the mean distance from its boundary-loop vertices to the joint's surface.
+
+    How closely the joint meets each seam (0: the joint runs through every loop vertex).
+
+    Parameters
+    ----------
+    parts : dict of str to trimesh.Trimesh
+        Placed eroded parts (open along their cuts).
+    joint_mesh : trimesh.Trimesh
+
+    Returns
+    -------
+    dict of str to float
+        Only parts with an open boundary; empty when the joint has no faces.
+
+    Examples
+    --------
+    >>> box = trimesh.creation.box()
+    >>> open_box = trimesh.Trimesh(box.vertices, box.faces[2:], process=False)
+    >>> {k: round(v, 6) for k, v in loop_gaps({"body": open_box}, box).items()}
+    {'body': 0.0}
+    """
+    return {name: float(np.mean(d)) for name, d in _loop_distances(parts, joint_mesh).items()}
+
+
+def _loop_distances(parts, joint_mesh) -> dict:
+    """Per part with an open boundary: the (K,) distances of its loop vertices to the joint."""
+    if joint_mesh is None or len(joint_mesh.faces) == 0:
+        return {}
+    out = {}
+    for name, part in parts.items():
+        loops = boundary_loops(part)
+        if loops:
+            vertices = np.asarray(part.vertices)[np.concatenate(loops)]
+            out[name] = trimesh.proximity.closest_point(joint_mesh, vertices)[1]
+    return out
 
 
 # ----------------------------------------------------------------------------- the pipeline

@@ -198,21 +198,6 @@ def _readme(items: list, options: dict, assemblies: list = ()) -> str:
 
 # ----------------------------------------------------------------------------- assembly
 
-def _mix_parts(category: str, sources: dict) -> dict:
-    """The eroded parts of a mix, each taken from its own generated object."""
-    import data_gen
-
-    from .erosion import erode
-
-    parts = {}
-    for name, seed in sources.items():
-        shape = data_gen.generate(category, seed)
-        if name not in shape.present_parts:
-            raise ValueError(f"{category} {seed} has no {name!r}: choose another seed for the mix")
-        parts[name] = erode(shape.mesh, shape.face_labels, shape.part_names)[name]
-    return parts
-
-
 def _assemble_mixes(mixes: dict, inputs: dict, out: Path, progress: bool) -> list:
     import matplotlib.pyplot as plt
 
@@ -308,7 +293,8 @@ def run_demo(out_dir, n_chairs: int = 4, n_mugs: int = 4, seed: int = 0, *, tau:
         raise ValueError("nothing to do: n_chairs and n_mugs are both 0 and there is no mix")
     seed = check_seed(seed)
     options = {"tau": check_tau(tau), "seed": seed}
-    mix_inputs = {category: _mix_parts(category, sources) for category, sources in mixes.items()}
+    from .assembly import parts_from
+    mix_inputs = {category: parts_from(category, sources) for category, sources in mixes.items()}
     out = _check_out_dir(out_dir)
 
     import data_gen

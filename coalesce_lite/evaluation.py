@@ -369,15 +369,10 @@ def joint_gap(parts, joint_mesh) -> float:
     >>> round(joint_gap({"body": open_box}, box), 6)
     0.0
     """
-    from .erosion import boundary_loops
+    from .assembly import _loop_distances
 
-    if joint_mesh is None or len(joint_mesh.faces) == 0:
-        return math.nan
-    points = [np.asarray(m.vertices)[loop] for m in parts.values() for loop in boundary_loops(m)]
-    if not points:
-        return math.nan
-    _, distance, _ = trimesh.proximity.closest_point(joint_mesh, np.concatenate(points))
-    return float(np.mean(distance))
+    distances = list(_loop_distances(parts, joint_mesh).values())
+    return float(np.mean(np.concatenate(distances))) if distances else math.nan
 
 
 def _outputs(inp: ProtocolInput, result) -> dict:

@@ -60,7 +60,15 @@ falls (by 20 to 25 % on test mugs 4, 9, 14, by 9 to 21 % on test chairs 4, 9,
 the parts do not reliably move toward their ground-truth placement: from it,
 TTO moved them by 0.013 to 0.045 of the diagonal (relative RMS). Adam's
 normalised steps move each unknown by about ``lr_transform`` per step even
-where h is nearly flat.
+where h is nearly flat. The result is measured in ``results/`` (10 held-out
+shapes per category, ``coalesce-lite evaluate --protocol gt``): after these 25
+rounds the Chamfer distance to the ground truth is worse than before them
+(x10^3: chairs 0.084 -> 0.266, mugs 0.087 -> 0.473), with parts moved by 0.03
+to 0.07 from their true placement (chair 29's seat by 0.069) and joint sheets
+grown by the decoder steps. The likely cause is the network, not the
+optimiser: the lite networks read about 0 at many inner matching queries
+(notebook 06), so lowering h pulls parts into the joint. The paper's settings
+are kept as the defaults; ``tto_rounds=0`` in ``assemble`` skips the stage.
 
 >>> import data_gen
 >>> from coalesce_lite import erode_points
@@ -350,6 +358,28 @@ class TTOResult:
     history: list
     objective_before: float
     objective_after: float
+
+    def apply(self, mesh, part: int):
+        """``mesh`` moved like part ``part``'s points: ``c + s (x - c) + t`` (a new Trimesh).
+
+        Parameters
+        ----------
+        mesh : trimesh.Trimesh
+            The part's mesh where its input points were (e.g. an eroded part).
+        part : int
+            The part's index in the network's part order (``model.part_names``).
+
+        Returns
+        -------
+        trimesh.Trimesh
+        """
+        import trimesh
+
+        part = check_positive_int(part, "part", minimum=0, maximum=len(self.scale) - 1)
+        c = self.centers[part].astype(np.float64)
+        moved = c + float(self.scale[part]) * (np.asarray(mesh.vertices, dtype=np.float64) - c) \
+            + self.translation[part].astype(np.float64)
+        return trimesh.Trimesh(moved, np.asarray(mesh.faces).copy(), process=False)
 
     @property
     def objectives(self) -> np.ndarray:

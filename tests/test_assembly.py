@@ -188,3 +188,24 @@ def test_bad_input(mug4):
         assemble(mug4, "mug", model=mug_joints)
     with pytest.raises(ValueError, match=r"model\[1\] is a 'chair' joints network, but the parts are 'mug'"):
         assemble(mug4, "mug", model=(load_pretrained("alignment", "mug")[0], chair_nets[1]))
+
+
+def test_parts_from_pieces_and_loop_gaps(mug4, own_mug):
+    from coalesce_lite.assembly import loop_gaps, parts_from
+    parts = parts_from("mug", {"body": 4, "handle": 9})
+    assert sorted(parts) == ["body", "handle"]
+    assert np.array_equal(parts["body"].vertices, mug4["body"].vertices)      # body of mug 4, as eroded there
+    with pytest.raises(ValueError, match="unknown part name 'seat'"):
+        parts_from("mug", {"seat": 4})
+    with pytest.raises(ValueError, match="has no 'arm'"):
+        parts_from("chair", {"arm": 19})                                      # chair 19 has no arms
+    with pytest.raises(ValueError, match="non-empty dict"):
+        parts_from("mug", {})
+    result, _ = own_mug
+    pieces = result.pieces()
+    assert sum(n for n, _ in pieces) == len(result.mesh.faces)
+    assert [n for n, _ in pieces] == sorted((n for n, _ in pieces), reverse=True)
+    assert sorted(pieces[0][1]) == ["body", "handle"]          # mug 4 stitches into one piece (measured)
+    gaps = loop_gaps(result.parts, result.joint_mesh)
+    assert set(gaps) == {"body", "handle"} and all(0 <= g < 0.01 for g in gaps.values())   # measured < 1e-3
+    assert loop_gaps(result.parts, trimesh.Trimesh()) == {}

@@ -27,6 +27,7 @@ on their weights beyond "the objective falls".
 import numpy as np
 import pytest
 import torch
+import trimesh
 
 import data_gen
 from coalesce_lite import erode_points, tto
@@ -232,3 +233,13 @@ def test_written_out_adam_matches_torch_adam():
             opt.step()
     assert torch.allclose(ours, theirs, atol=1e-6, rtol=0)     # measured: equal to the last bit
     assert not torch.allclose(ours, torch.zeros(5, 3))
+
+
+def test_result_apply_moves_a_mesh_like_its_points(shipped):
+    mug, pp = shipped["mug"]
+    r = tto.test_time_optimize(mug, pp.points, pp.normals, pp.present, rounds=2)
+    cloud = trimesh.Trimesh(pp.points[1].astype(np.float64), np.zeros((0, 3), np.int64), process=False)
+    moved = r.apply(cloud, 1)
+    assert np.allclose(moved.vertices, r.points[1], atol=1e-5)              # float32 points, float64 mesh
+    with pytest.raises(ValueError, match="part"):
+        r.apply(cloud, 2)
