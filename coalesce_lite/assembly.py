@@ -513,11 +513,7 @@ def assemble(parts, category, *, model=None, align: bool = True, tto_rounds: int
         else:
             if not len(optimized.faces):
                 warnings.append("stitching skipped: there is no joint; the result is the placed parts alone")
-            pieces = list(final.values()) + ([optimized] if len(optimized.faces) else [])
-            mesh = trimesh.Trimesh(np.concatenate([m.vertices for m in pieces]),
-                                   np.concatenate([m.faces + o for m, o in
-                                                   zip(pieces, np.cumsum([0] + [len(m.vertices) for m in pieces]))]),
-                                   process=False)
+            mesh = trimesh.util.concatenate(list(final.values()) + ([optimized] if len(optimized.faces) else []))
             joint_out = optimized
         lap("stitch")
         timings["total"] = time.perf_counter() - start

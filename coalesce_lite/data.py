@@ -41,7 +41,7 @@ import numpy as np
 
 import data_gen
 
-from ._checks import check_tau
+from ._checks import check_positive_int, check_tau
 
 __all__ = ["build_training_dataset", "DEFAULT_TAU", "N_POINTS", "N_LOCAL", "N_SURFACE"]
 
@@ -56,12 +56,6 @@ def _version(module) -> str:
     import coalesce_lite
     return str(getattr(module, "VERSION", None) or getattr(module, "__version__", None)
                or coalesce_lite.__version__)
-
-
-def _positive_int(value, name: str) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
 
 
 def training_extras(tau: float, n_samples: int, resolution: int):
@@ -146,8 +140,8 @@ def build_training_dataset(category, count, out, *, seed=0, tau=None, n_samples=
         return data_gen.build_dataset(category, count, out, seed=seed, progress=progress,
                                       overwrite=overwrite)
     tau = check_tau(DEFAULT_TAU[category] if tau is None else tau)
-    n_samples = _positive_int(n_samples, "n_samples")
-    resolution = _positive_int(resolution, "resolution")
+    n_samples = check_positive_int(n_samples, "n_samples")
+    resolution = check_positive_int(resolution, "resolution")
     extras, extras_config = training_extras(tau, n_samples, resolution)
     return data_gen.build_dataset(category, count, out, seed=seed, extras=extras,
                                   extras_config=extras_config, progress=progress,

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from ._checks import check_labels, check_mesh, check_seed, check_tau
+from ._checks import check_labels, check_mesh, check_positive_int, check_seed, check_tau
 from .surface import (_edge_faces, boundary_distance, sample_surface, segmentation_boundary,
                       weld_vertices)
 
@@ -57,12 +57,6 @@ def _big_enough(points: np.ndarray, diag: float) -> bool:
         return False
     extent = points.max(axis=0) - points.min(axis=0)
     return bool(extent.mean() > MIN_EXTENT * diag)
-
-
-def _positive_int(value, name: str) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
 
 
 # --------------------------------------------------------------------------- points
@@ -140,9 +134,9 @@ def erode_points(mesh, face_labels, part_names, *, n_surface: int = 16384, n_poi
     labels = check_labels(face_labels, len(mesh.faces), names)
     tau = check_tau(tau)
     seed = check_seed(seed)
-    n_surface = _positive_int(n_surface, "n_surface")
-    n_points = _positive_int(n_points, "n_points")
-    n_local = _positive_int(n_local, "n_local")
+    n_surface = check_positive_int(n_surface, "n_surface")
+    n_points = check_positive_int(n_points, "n_points")
+    n_local = check_positive_int(n_local, "n_local")
     if n_local > n_points:
         raise ValueError(f"n_local ({n_local}) must not exceed n_points ({n_points})")
     diag = _diagonal(mesh)

@@ -344,10 +344,8 @@ def protocol_input(category: str, shape_seed: int, protocol: str, seed: int = 0,
 # ----------------------------------------------------------------------------- metrics
 
 def _concatenate(meshes) -> trimesh.Trimesh:
-    meshes = [m for m in meshes if len(m.faces)]
-    offsets = np.cumsum([0] + [len(m.vertices) for m in meshes])[:-1]
-    return trimesh.Trimesh(np.concatenate([m.vertices for m in meshes]),
-                           np.concatenate([m.faces + o for m, o in zip(meshes, offsets)]), process=False)
+    """One mesh of the non-empty ``meshes``, in order (``trimesh.util.concatenate``)."""
+    return trimesh.util.concatenate([m for m in meshes if len(m.faces)])
 
 
 def joint_gap(parts, joint_mesh) -> float:

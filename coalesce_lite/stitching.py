@@ -1134,6 +1134,8 @@ def stitch(parts, joint_mesh, *, matching: LoopMatching | None = None, weight: f
     stats = {"loops": len(matching.loops), "matched": len(matching.matched), "stitched": 0,
              "removed_faces": 0, "ring_faces": 0, "loop_distance_before": float("nan"),
              "loop_distance_after": float("nan"), "boundary_edges": 0, "fallback": False}
+    # where each part's vertices start in the combined mesh; the joint's start at part_offsets[-1]
+    part_offsets = np.cumsum([0] + [len(m.vertices) for m in parts.values()])
     try:
         cut = cut_joint(joint_mesh, matching, _joint=joint)
         warnings.extend(cut.warnings)
@@ -1143,9 +1145,8 @@ def stitch(parts, joint_mesh, *, matching: LoopMatching | None = None, weight: f
         idx, target = _loop_targets(cut.loops, parts)
         before = np.linalg.norm(np.asarray(cut.mesh.vertices)[idx] - target, axis=1).mean()
         after = np.linalg.norm(np.asarray(blended.vertices)[idx] - target, axis=1).mean()
-        offsets = dict(zip(parts, np.cumsum([0] + [len(m.vertices) for m in parts.values()])))
-        joint_offset = sum(len(m.vertices) for m in parts.values())
-        rings = [ring_faces(m.part_loop + offsets[m.part], m.joint_loop + joint_offset, m.part_index)
+        offsets = dict(zip(parts, part_offsets))
+        rings = [ring_faces(m.part_loop + offsets[m.part], m.joint_loop + part_offsets[-1], m.part_index)
                  for m in cut.loops]
         verts, faces, _ = _combine(parts, blended, rings)
         stats.update(stitched=len(cut.loops), removed_faces=cut.removed_faces,
@@ -1161,8 +1162,7 @@ def stitch(parts, joint_mesh, *, matching: LoopMatching | None = None, weight: f
     caps = []
     if cap:
         open_before = _closed(faces)[1]
-        owners = [(name, int(lo), int(lo + len(m.vertices))) for (name, m), lo in
-                  zip(parts.items(), np.cumsum([0] + [len(m.vertices) for m in parts.values()]))]
+        owners = [(name, int(lo), int(hi)) for name, lo, hi in zip(parts, part_offsets, part_offsets[1:])]
         owners.append(("the joint", owners[-1][2], len(verts)))
         part_loops = {name: [m.part_loop for m in matching.loops if m.part == name] for name in parts}
         n_verts = len(verts)

@@ -120,13 +120,12 @@ class TrainResult:
 
 # --------------------------------------------------------------------------- checks
 
-_positive_int, _positive_float = check_positive_int, check_positive_float
 
 
 def _check_common(config, batch_size, seed, device):
     if config not in CONFIGS:
         raise ValueError(f"config must be one of {list(CONFIGS)}, got {config!r}")
-    batch_size = _positive_int(batch_size, "batch_size")
+    batch_size = check_positive_int(batch_size, "batch_size")
     seed = check_seed(seed)
     device = check_device(device)
     if device.type == "cuda" and not torch.cuda.is_available():
@@ -137,7 +136,7 @@ def _check_common(config, batch_size, seed, device):
 def _joint_epochs(epochs) -> tuple:
     if not isinstance(epochs, (tuple, list)) or len(epochs) != 3:
         raise ValueError(f"epochs must be a (pretrain, mse, full) triple of integers, got {epochs!r}")
-    counts = tuple(_positive_int(e, f"epochs[{i}] ({STAGES[i]})", minimum=0)
+    counts = tuple(check_positive_int(e, f"epochs[{i}] ({STAGES[i]})", minimum=0)
                    for i, e in enumerate(epochs))
     if sum(counts) == 0:
         raise ValueError("epochs are all zero: nothing to train")
@@ -434,8 +433,8 @@ def train_alignment(data, *, config="lite", epochs=DEFAULT_ALIGNMENT_EPOCHS, bat
     from tqdm.auto import tqdm
     from .nn.alignment import AlignmentNet
     batch_size, seed, device = _check_common(config, batch_size, seed, device)
-    epochs = _positive_int(epochs, "epochs")
-    lr = _positive_float(lr, "lr")
+    epochs = check_positive_int(epochs, "epochs")
+    lr = check_positive_float(lr, "lr")
     out = _out_path(out)
     dataset = open_training_dataset(data)
     train_data = AlignmentData(dataset, "train", repeat_bars=repeat_bars)
@@ -693,7 +692,7 @@ def train_joints(data, *, config="lite", epochs=DEFAULT_JOINT_EPOCHS, batch_size
                            repeat_bars=repeat_bars)
     test_data = (JointData(dataset, "test", targets=epochs[0] > 0, seed=seed)
                  if dataset.test_indices else None)
-    queries = _positive_int(queries, "queries")
+    queries = check_positive_int(queries, "queries")
     if queries > train_data.n_stored:
         raise ValueError(f"queries = {queries} exceeds the {train_data.n_stored} occupancy samples "
                          f"stored per shape in {str(dataset.folder)!r}")

@@ -110,9 +110,6 @@ LAMBDA = 0.005
 
 # ----------------------------------------------------------------------------- checks
 
-_positive_int, _positive_float = check_positive_int, check_positive_float
-
-
 def _check_betas(betas) -> tuple:
     try:
         b = tuple(float(x) for x in betas)
@@ -224,7 +221,7 @@ def match_points_from_parts(points, normals, present, n: int = N_MATCH):
     >>> p.shape, np.bincount(lab).tolist(), bool(np.allclose(np.linalg.norm(nr, axis=1), 1))
     ((1024, 3), [512, 512], True)
     """
-    n = _positive_int(n, "n")
+    n = check_positive_int(n, "n")
     points, normals, present = _check_parts(points, normals, present)
     part, point = _match_index(present, n, points.shape[1])
     nrm = normals[part, point]
@@ -292,8 +289,8 @@ def tto_objective(net, points, normals, present, *, n: int = N_MATCH, lam: float
     >>> 0.0 <= h <= 1.0                                                  # doctest: +SKIP
     True
     """
-    n = _positive_int(n, "n")
-    lam = _positive_float(lam, "lam")
+    n = check_positive_int(n, "n")
+    lam = check_positive_float(lam, "lam")
     device = net.device if hasattr(net, "device") else "cpu"
     placed, nrm, pres, present_np = _inputs(net, points, normals, present, category, device)
     part, point = _match_index(present_np, n, placed.shape[2])
@@ -485,12 +482,12 @@ def test_time_optimize(net, points, normals, present, *, rounds: int = ROUNDS,
     >>> r.objective_after < r.objective_before                                      # doctest: +SKIP
     True
     """
-    rounds = _positive_int(rounds, "rounds")
-    lr_transform = _positive_float(lr_transform, "lr_transform")
-    lr_decoder = _positive_float(lr_decoder, "lr_decoder")
+    rounds = check_positive_int(rounds, "rounds")
+    lr_transform = check_positive_float(lr_transform, "lr_transform")
+    lr_decoder = check_positive_float(lr_decoder, "lr_decoder")
     betas = _check_betas(betas)
-    lam = _positive_float(lam, "lam")
-    n = _positive_int(n, "n")
+    lam = check_positive_float(lam, "lam")
+    n = check_positive_int(n, "n")
     seed = check_seed(seed)
     try:
         device = torch.device(device)
