@@ -48,7 +48,8 @@ def main(argv=None) -> int:
         stages = ", ".join(f"{name} {n} ep {s / 60:.1f}" for name, (s, n) in times.items())
         budget = BUDGET_MIN[meta["kind"]]
         flag = "" if total <= budget else " (over)"
-        print(f"| {meta['kind']} {meta['category']} ({meta['config']}) | {meta.get('data_folder', '?')} | "
+        kind = meta["kind"] if "baseline" not in meta else f"{meta['baseline']} baseline"
+        print(f"| {kind} {meta['category']} ({meta['config']}) | {meta.get('data_folder', '?')} | "
               f"{stages} | {total:.1f}{flag} | {budget} |")
     return 0
 

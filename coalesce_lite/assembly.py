@@ -17,7 +17,9 @@
    (:func:`coalesce_lite.extraction.extract_joint`);
 5. **optimise** (``tto_rounds > 0``): test-time optimisation of the part
    transforms and the decoder (:func:`coalesce_lite.tto.test_time_optimize`,
-   on a copy of the network), the part meshes follow their points;
+   on a copy of the network), the part meshes follow their points; with step
+   sizes a tenth (transforms) and 0.3 (decoder) of the paper's, chosen on
+   training shapes (:data:`TTO_DEFAULTS`): the paper's made the results worse;
 6. **optimised joint**: extraction with the optimised network;
 7. **stitch** the part meshes and the joint into one mesh
    (:func:`coalesce_lite.stitching.stitch`).
@@ -72,8 +74,8 @@ from ._checks import check_network, check_positive_int, check_seed
 from .erosion import boundary_loops
 from .surface import boundary_distance
 
-__all__ = ["Assembly", "assemble", "part_points", "parts_from", "loop_gaps", "N_POINTS", "N_LOCAL",
-           "MAX_COORDINATE"]
+__all__ = ["Assembly", "assemble", "part_points", "part_clouds", "parts_from", "loop_gaps", "N_POINTS", "N_LOCAL",
+           "MAX_COORDINATE", "TTO_DEFAULTS"]
 
 #: Points per part fed to the networks, and the local-branch prefix (nearest the joint).
 N_POINTS = 2048
@@ -267,6 +269,37 @@ def part_points(mesh, n: int = N_POINTS, seed=0):
     return points.astype(np.float32), normals.astype(np.float32), distance
 
 
+def part_clouds(parts, names, seed=0):
+    """The network inputs of placed part meshes: :func:`part_points` of each, in part order.
+
+    Parameters
+    ----------
+    parts : dict of str to trimesh.Trimesh
+        Keyed by some of ``names``; the others are absent.
+    names : sequence of str
+        The category's part names, in label order.
+    seed : int
+        Part ``i`` is sampled with seed ``[seed, i]``.
+
+    Returns
+    -------
+    points, normals : (P, N_POINTS, 3) float32, zeros for absent parts
+    present : (P,) bool
+    sorted : (P,) bool
+        Whether the part has an open boundary, so that its points are sorted toward a joint.
+    """
+    P = len(names)
+    points = np.zeros((P, N_POINTS, 3), np.float32)
+    normals = np.zeros((P, N_POINTS, 3), np.float32)
+    present = np.zeros(P, bool)
+    sorted_ = np.zeros(P, bool)
+    for i, name in enumerate(names):
+        if name in parts:
+            points[i], normals[i], dist = part_points(parts[name], N_POINTS, seed=[seed, i])
+            present[i], sorted_[i] = True, np.isfinite(dist[0])
+    return points, normals, present, sorted_
+
+
 def parts_from(category: str, sources) -> dict:
     """Eroded parts taken from different generated objects: ``{name: seed}`` in, ``{name: mesh}`` out.
 
@@ -355,6 +388,22 @@ def _loop_distances(parts, joint_mesh) -> dict:
 
 # ----------------------------------------------------------------------------- the pipeline
 
+_TTO_OPTIONS = ("lr_transform", "lr_decoder", "betas", "lam", "n")
+#: The TTO step sizes ``assemble`` uses unless told otherwise: a tenth of the paper's for the
+#: transforms (0.002) and 0.3 of its 1e-4 for the decoder. Chosen on *training* shapes by
+#: ``benchmarks/tto_validation.py`` (lowest mean stitched Chamfer distance over 4 chairs and 4 mugs
+#: under gt and jitter: 0.164 x10^-3, against 0.353 with the paper's pair; results/tto_validation.md).
+TTO_DEFAULTS = {"lr_transform": 2e-4, "lr_decoder": 3e-5}
+
+
+def _tto_options(options) -> dict:
+    if options is None:
+        return dict(TTO_DEFAULTS)
+    if not isinstance(options, dict) or any(k not in _TTO_OPTIONS for k in options):
+        raise ValueError(f"tto_options must be a dict with keys among {list(_TTO_OPTIONS)}, got {options!r}")
+    return {**TTO_DEFAULTS, **options}
+
+
 def _apply(mesh: trimesh.Trimesh, scale: float, translation: np.ndarray) -> trimesh.Trimesh:
     return trimesh.Trimesh(np.asarray(mesh.vertices) * scale + translation, mesh.faces.copy(), process=False)
 
@@ -369,7 +418,8 @@ def _joint(net, points, normals, present, resolution, device, warnings, what):
 
 
 def assemble(parts, category, *, model=None, align: bool = True, tto_rounds: int = 25,
-             resolution: int = 128, seed: int = 0, device="cpu", progress: bool = False) -> Assembly:
+             resolution: int = 128, seed: int = 0, device="cpu", progress: bool = False,
+             tto_options=None) -> Assembly:
     """Assemble eroded parts into one mesh: place, synthesise the joint, optimise, extract, stitch.
 
     Parameters
@@ -393,6 +443,11 @@ def assemble(parts, category, *, model=None, align: bool = True, tto_rounds: int
     device : str or torch.device, default "cpu"
     progress : bool, default False
         Show the optimisation's progress bar.
+    tto_options : dict, optional
+        Keyword arguments of :func:`coalesce_lite.tto.test_time_optimize` (``lr_transform``,
+        ``lr_decoder``, ``betas``, ``lam``, ``n``), over :data:`TTO_DEFAULTS` (step sizes
+        2e-4 and 3e-5, validated for the lite networks). The paper's step sizes:
+        ``tto_options={"lr_transform": 0.002, "lr_decoder": 1e-4}``.
 
     Returns
     -------
@@ -424,6 +479,7 @@ def assemble(parts, category, *, model=None, align: bool = True, tto_rounds: int
         names = _check_category(category)
         meshes = _check_parts(parts, names, bool(align))
         tto_rounds = check_positive_int(tto_rounds, "tto_rounds", minimum=0)
+        tto_kwargs = _tto_options(tto_options)
         resolution = check_positive_int(resolution, "resolution", minimum=2)
         seed = check_seed(seed)
         try:
@@ -435,16 +491,11 @@ def assemble(parts, category, *, model=None, align: bool = True, tto_rounds: int
         lap("check")
 
         P = len(names)
-        points = np.zeros((P, N_POINTS, 3), np.float32)
-        normals = np.zeros((P, N_POINTS, 3), np.float32)
-        present = np.zeros(P, bool)
+        points, normals, present, sorted_ = part_clouds(meshes, names, seed)
         for i, name in enumerate(names):
-            if name in meshes:
-                points[i], normals[i], dist = part_points(meshes[name], N_POINTS, seed=[seed, i])
-                present[i] = True
-                if not np.isfinite(dist[0]):
-                    warnings.append(f"part {name!r} has no open boundary (is it eroded?): its points are "
-                                    "not sorted toward a joint")
+            if present[i] and not sorted_[i]:
+                warnings.append(f"part {name!r} has no open boundary (is it eroded?): its points are "
+                                "not sorted toward a joint")
         lap("sample")
 
         scale = np.ones(P)
@@ -478,7 +529,8 @@ def assemble(parts, category, *, model=None, align: bool = True, tto_rounds: int
         if tto_rounds > 0:
             from .tto import test_time_optimize
             result_tto = test_time_optimize(joints, points, normals, present, rounds=tto_rounds, seed=seed,
-                                            category=category, device=device, progress=progress)
+                                            category=category, device=device, progress=progress,
+                                            **tto_kwargs)
             net = result_tto.model
             s2 = result_tto.scale.astype(np.float64)
             t2 = result_tto.translation.astype(np.float64)

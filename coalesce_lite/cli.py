@@ -2,9 +2,12 @@
 
     coalesce-lite demo [--out DIR]
     coalesce-lite data build --category chair --count N --out DIR
+    coalesce-lite data derive --baseline uneroded|whole --from DIR --out DIR2
     coalesce-lite train alignment|joints --category chair --data DIR [--epochs ...] [--out PATH]
+                                         [--frame joint|object] [--alpha A]
     coalesce-lite evaluate alignment|joints --data DIR [--model PATH] [--out FILE.json]
-    coalesce-lite evaluate --category chair|mug --protocol gt|sine|jitter [--count N]
+    coalesce-lite evaluate --category chair|mug --protocol gt|sine|jitter|mixed [--count N]
+                           [--no-baselines]
     coalesce-lite export CHECKPOINT [--out PATH]
     coalesce-lite assemble seat=a.obj back=b.ply leg=c.stl --category chair -o out.glb [--png out.png]
 """
@@ -44,6 +47,17 @@ def _parser() -> argparse.ArgumentParser:
     build.add_argument("--overwrite", action="store_true",
                        help="rebuild a folder that holds a dataset of another configuration")
 
+    derive = dsub.add_parser("derive", help="derive a trained baseline's dataset from the method's "
+                             "(coalesce_lite.baselines)")
+    derive.add_argument("--baseline", required=True, choices=["uneroded", "whole"],
+                        help="uneroded: part points without erosion; whole: occupancy of the "
+                             "entire shape")
+    derive.add_argument("--from", dest="source", required=True, metavar="DIR",
+                        help="the method's dataset (coalesce-lite data build)")
+    derive.add_argument("--out", required=True, help="the new dataset folder")
+    derive.add_argument("--overwrite", action="store_true",
+                        help="rebuild a folder that holds another configuration")
+
     train = sub.add_parser("train", help="train the alignment or the joint synthesis network",
                            description="Train a network on a dataset built by 'coalesce-lite data "
                                        "build'; a checkpoint is saved after every epoch and the "
@@ -64,6 +78,12 @@ def _parser() -> argparse.ArgumentParser:
                        help="checkpoint file (default: KIND_CATEGORY_CONFIG.pt, or the --resume file)")
     train.add_argument("--resume", default=None, metavar="PATH",
                        help="continue from this checkpoint")
+    train.add_argument("--frame", default="joint", choices=["joint", "object"],
+                       help="joints: the network's frame (default: %(default)s; the entire-shape "
+                            "baseline uses object)")
+    train.add_argument("--alpha", type=float, default=None,
+                       help="joints: weight of L_match in stage iii (default: 0.2; 0 for the "
+                            "entire-shape baseline)")
     train.add_argument("--seed", type=int, default=0, help="(default: %(default)s)")
     train.add_argument("--device", default="cpu", help="torch device (default: %(default)s)")
     train.add_argument("--threads", type=int, default=1,
@@ -88,11 +108,15 @@ def _parser() -> argparse.ArgumentParser:
     ev.add_argument("--out", default=None, metavar="FILE", help="also write the results as JSON")
     ev.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: %(default)s)")
     ev.add_argument("--category", default=None, choices=["chair", "mug"], help="with --protocol")
-    ev.add_argument("--protocol", default=None, choices=["gt", "sine", "jitter"],
+    ev.add_argument("--protocol", default=None, choices=["gt", "sine", "jitter", "mixed"],
                     help="gt: ground-truth placement; sine: warped inputs and truth; jitter: "
-                         "random global scale and translation of the inputs")
+                         "random global scale and translation of the inputs; mixed: parts of "
+                         "different objects, no ground truth (also writes a PNG of the results)")
     ev.add_argument("--count", type=int, default=10, help="held-out shapes (default: %(default)s)")
     ev.add_argument("--seed", type=int, default=0, help="protocol seed (default: %(default)s)")
+    ev.add_argument("--no-baselines", action="store_true",
+                    help="with --protocol: leave out the trained baselines (entire shape, with and "
+                         "without latent optimisation; joints on un-eroded parts)")
     ev.add_argument("--results", default="results", metavar="DIR",
                     help="folder for <category>_<protocol>.csv and .md (default: %(default)s)")
 
@@ -185,11 +209,21 @@ def _evaluate_protocol(args) -> int:
                          "leave out the kind and --data")
     if args.category is None:
         raise ValueError("--protocol needs --category chair|mug")
+    if args.count < 1:
+        raise ValueError(f"--count must be at least 1, got {args.count}")
+    methods = None
+    if not args.no_baselines:
+        from .baselines import baseline_methods
+        methods = baseline_methods(args.category, seed=args.seed)
     result = evaluate_protocol(args.category, args.protocol, count=args.count, seed=args.seed,
-                               progress=True)
+                               progress=True, methods=methods)
     csv_path, md_path = write_results(result, args.results)
+    written = f"{csv_path} and {md_path}"
+    if args.protocol == "mixed":             # no ground truth: the pictures are part of the result
+        from .evaluation import render_stitched
+        written = f"{csv_path}, {md_path} and {render_stitched(result, args.results)}"
     print(md_path.read_text(), end="")
-    print(f"wrote {csv_path} and {md_path}")
+    print(f"wrote {written}")
     return 0
 
 
@@ -264,8 +298,8 @@ def _train(args) -> int:
         if args.kind == "alignment":
             if args.epochs is not None and len(args.epochs) != 1:
                 raise ValueError(f"--epochs takes one count for alignment, got {args.epochs}")
-            if args.queries is not None:
-                raise ValueError("--queries applies to joints only")
+            if args.queries is not None or args.alpha is not None or args.frame != "joint":
+                raise ValueError("--queries, --alpha and --frame apply to joints only")
             epochs = args.epochs[0] if args.epochs else train.DEFAULT_ALIGNMENT_EPOCHS
             run = train.train_alignment(dataset, epochs=epochs, **common)
         else:
@@ -274,7 +308,9 @@ def _train(args) -> int:
                                  f"got {args.epochs}")
             epochs = tuple(args.epochs) if args.epochs else train.DEFAULT_JOINT_EPOCHS
             queries = args.queries if args.queries is not None else train.DEFAULT_QUERIES
-            run = train.train_joints(dataset, epochs=epochs, queries=queries, **common)
+            alpha = args.alpha if args.alpha is not None else train.losses.ALPHA
+            run = train.train_joints(dataset, epochs=epochs, queries=queries, frame=args.frame,
+                                     alpha=alpha, **common)
     except KeyboardInterrupt:
         if out.exists():
             print(f"coalesce-lite: interrupted; {out} holds the last finished epoch: add "
@@ -307,6 +343,12 @@ def main(argv=None) -> int:
                                         resolution=args.resolution, shapes_only=args.shapes_only,
                                         overwrite=args.overwrite)
             print(f"{len(ds)} {args.category} shapes in {args.out} "
+                  f"({len(ds.train)} train, {len(ds.test)} test; configuration {ds.config_hash})")
+        elif args.command == "data" and args.data_command == "derive":
+            from .baselines import build_baseline_dataset
+            ds = build_baseline_dataset(args.baseline, args.source, args.out,
+                                        overwrite=args.overwrite)
+            print(f"{len(ds)} {ds.category} shapes in {args.out} for the {args.baseline} baseline "
                   f"({len(ds.train)} train, {len(ds.test)} test; configuration {ds.config_hash})")
         elif args.command == "train":
             return _train(args)

@@ -114,7 +114,10 @@ def erode_points(mesh, face_labels, part_names, *, n_surface: int = 16384, n_poi
         Size of the local-branch prefix, ``<= n_points``.
     tau : float
         Erosion radius as a fraction of the bbox diagonal (a point is dropped
-        when its distance to the boundary is below ``tau * diagonal``).
+        when its distance to the boundary is below ``tau * diagonal``). 0 keeps
+        every point (no erosion: the erosion ablation of
+        :mod:`coalesce_lite.baselines`); the points are still sorted by their
+        distance to the joint.
     seed : int
 
     Returns
@@ -132,7 +135,7 @@ def erode_points(mesh, face_labels, part_names, *, n_surface: int = 16384, n_poi
     mesh = check_mesh(mesh)
     names = list(part_names)
     labels = check_labels(face_labels, len(mesh.faces), names)
-    tau = check_tau(tau)
+    tau = 0.0 if not isinstance(tau, bool) and tau == 0 else check_tau(tau)      # 0: no erosion
     seed = check_seed(seed)
     n_surface = check_positive_int(n_surface, "n_surface")
     n_points = check_positive_int(n_points, "n_points")

@@ -18,6 +18,13 @@ from the shape seed and the protocol seed (:func:`protocol_input`):
     One random global scale in ``[0.9, 1.1]`` about the origin and one
     translation in ``[-0.04, 0.04]^3``, applied to all input parts; the ground
     truth is unchanged (Table 4).
+``mixed``
+    Parts from different objects, as the method is meant to be used: part ``i``
+    (in the category's part order) from held-out shape ``seed + 5 i``
+    (:func:`mixed_sources`), each where it was in its own object. There is no
+    ground truth, so the Chamfer and light field distances are NaN; what
+    remains is the watertight and manifold fractions, the joint gap, and
+    pictures (``coalesce-lite evaluate`` renders the stitched results).
 
 The methods evaluated on each input (:data:`METHODS`):
 
@@ -25,8 +32,8 @@ The methods evaluated on each input (:data:`METHODS`):
     The three stages of :func:`coalesce_lite.assembly.assemble` (Table 1): the
     placed parts with the raw joint; the optimised parts with the optimised
     joint (both simply concatenated); the stitched mesh. ``gt`` and ``sine``
-    assemble with ``align=False`` (the given placement), ``jitter`` with
-    ``align=True`` (the alignment network places the parts).
+    assemble with ``align=False`` (the given placement), ``jitter`` and ``mixed``
+    with ``align=True`` (the alignment network places the parts).
 ``stitched_no_tto``
     The same assembly without test-time optimisation (``tto_rounds=0``): the
     network's joint stitched as it comes, the TTO ablation.
@@ -35,14 +42,20 @@ The methods evaluated on each input (:data:`METHODS`):
 ``naive``
     The original, un-eroded parts under the same input transform, simply placed:
     as given under ``gt`` and ``sine``, and moved by the method's per-part
-    transforms (``Assembly.transforms``) under ``jitter``. Under ``gt`` this is
+    transforms (``Assembly.transforms``) under ``jitter`` and ``mixed``. Under ``gt`` this is
     the ground truth itself (Chamfer distance 0): the baseline is only
     informative when the placement has to be found.
 
-Trained baselines that do not exist yet (the entire-shape IM-NET, the joint
-network on un-eroded parts) plug in through ``methods=``: a mapping of name to
-a callable ``(parts, inp) -> trimesh.Trimesh`` with ``parts`` the eroded input
-parts and ``inp`` the whole :class:`ProtocolInput`.
+More methods plug in through ``methods=``: a mapping of name to a callable
+``(parts, originals, inp) -> trimesh.Trimesh``, with ``parts`` the eroded parts
+as the method placed them before optimisation (as given under ``gt`` and
+``sine``, by the alignment network under ``jitter``), ``originals`` the
+un-eroded parts under the same placement (what ``naive`` shows) and ``inp`` the
+whole :class:`ProtocolInput`. The trained baselines of
+:mod:`coalesce_lite.baselines` come in this way
+(:func:`~coalesce_lite.baselines.baseline_methods`): ``whole_shape`` and
+``whole_shape_latent`` (the entire shape from the parts' codes, without and
+with latent optimisation) and ``uneroded_joint`` (the erosion ablation).
 
 The metrics per (shape, method) are in :data:`COLUMNS`: Chamfer distance x 10^3
 (:func:`coalesce_lite.metrics.chamfer_distance` at :data:`N_CHAMFER` points,
@@ -72,13 +85,15 @@ import trimesh
 
 from ._checks import check_positive_int, check_seed
 
-__all__ = ["PROTOCOLS", "METHODS", "COLUMNS", "ProtocolInput", "EvaluationResult", "held_out_seeds",
-           "protocol_input", "sine_warp", "evaluate_protocol", "write_results", "read_rows",
+__all__ = ["PROTOCOLS", "METHODS", "BASELINES", "COLUMNS", "ProtocolInput", "EvaluationResult", "held_out_seeds",
+           "mixed_sources", "protocol_input", "sine_warp", "placed_originals", "evaluate_protocol", "write_results", "render_stitched", "read_rows",
            "joint_gap", "command_line"]
 
-PROTOCOLS = ("gt", "sine", "jitter")
+PROTOCOLS = ("gt", "sine", "jitter", "mixed")
 #: The built-in methods, in table order.
 METHODS = ("before_opt", "after_opt", "stitched", "stitched_no_tto", "eroded", "naive")
+#: The trained baselines that ``coalesce-lite evaluate`` adds (:func:`coalesce_lite.baselines.baseline_methods`).
+BASELINES = ("whole_shape", "whole_shape_latent", "uneroded_joint")
 #: The columns of a row (and of the CSV), in order.
 COLUMNS = ("category", "protocol", "shape_seed", "method", "chamfer_x1e3", "lfd", "watertight",
            "manifold", "joint_gap", "seconds_method", "seconds_chamfer", "seconds_lfd")
@@ -91,7 +106,9 @@ SINE_FREQUENCY = 4 * math.pi
 SINE_MAX_DZ = 0.02       # edges longer than this in z are split before the sine warp
 JITTER_SCALE = (0.9, 1.1)
 JITTER_SHIFT = 0.04
-_PROTOCOL_CODE = {"gt": 0, "sine": 1, "jitter": 2}
+_PROTOCOL_CODE = {"gt": 0, "sine": 1, "jitter": 2, "mixed": 3}
+#: Protocols whose parts the alignment network places (the others keep the given placement).
+ALIGNED = ("jitter", "mixed")
 #: The settings that ``coalesce-lite evaluate`` uses (the Markdown names any others).
 DEFAULT_SETTINGS = {"tto_rounds": 25, "resolution": 128, "n_chamfer": N_CHAMFER}
 
@@ -110,18 +127,18 @@ class ProtocolInput:
         The eroded parts, transformed by the protocol (the method's input).
     originals : dict of str to trimesh.Trimesh
         The un-eroded parts (``shape.part_mesh``) under the same transform.
-    ground_truth : trimesh.Trimesh
-        The shape's mesh (warped under ``sine``).
+    ground_truth : trimesh.Trimesh or None
+        The shape's mesh (warped under ``sine``); None under ``mixed``.
     params : dict
         ``{"phase": f}`` for ``sine``; ``{"scale": s, "translation": (3,) float64}`` for
-        ``jitter``; empty for ``gt``.
+        ``jitter``; ``{"sources": {part: seed}}`` for ``mixed``; empty for ``gt``.
     """
 
     shape: object
     protocol: str
     parts: dict
     originals: dict
-    ground_truth: trimesh.Trimesh
+    ground_truth: trimesh.Trimesh | None
     params: dict = field(default_factory=dict)
 
     @property
@@ -150,6 +167,8 @@ class EvaluationResult:
         The assembly settings (``tto_rounds``, ``resolution``) and ``n_chamfer``.
     warnings : dict of int to list of str
         The assembly's warnings per shape seed.
+    stitched : dict of int to trimesh.Trimesh
+        The method's stitched mesh per shape seed (for pictures).
     """
 
     category: str
@@ -161,11 +180,13 @@ class EvaluationResult:
     means: dict
     settings: dict
     warnings: dict = field(default_factory=dict)
+    stitched: dict = field(default_factory=dict)
 
     @property
     def command(self) -> str:
         """The command line that produces this result (see :func:`command_line`)."""
-        return command_line(self.category, self.protocol, self.count, self.seed)
+        line = command_line(self.category, self.protocol, self.count, self.seed)
+        return line if any(m in self.methods for m in BASELINES) else line + " --no-baselines"
 
 
 # ----------------------------------------------------------------------------- checks
@@ -187,7 +208,7 @@ def _check_methods(methods) -> dict:
     if methods is None:
         return {}
     if not isinstance(methods, Mapping):
-        raise ValueError(f"methods must be a dict of name to callable (parts, inp) -> mesh, "
+        raise ValueError(f"methods must be a dict of name to callable (parts, originals, inp) -> mesh, "
                          f"got {type(methods).__name__}")
     for name, fn in methods.items():
         if not isinstance(name, str) or not name or name in METHODS:
@@ -288,6 +309,23 @@ def _moved(mesh: trimesh.Trimesh, scale: float, translation) -> trimesh.Trimesh:
                            np.asarray(mesh.faces).copy(), process=False)
 
 
+def mixed_sources(category: str, shape_seed: int) -> dict:
+    """The source shape of every part under the ``mixed`` protocol: part ``i`` from ``shape_seed + 5 i``.
+
+    Steps of 5 keep a held-out seed held out (``seed % 5 == 4``). A part its source
+    lacks (a chair without arms) is left out.
+
+    >>> mixed_sources("mug", 4)
+    {'body': 4, 'handle': 9}
+    """
+    import data_gen
+
+    names = data_gen.PART_NAMES[_check_category(category)]
+    sources = {name: check_seed(shape_seed) + 5 * i for i, name in enumerate(names)}
+    return {name: s for name, s in sources.items()
+            if name in data_gen.generate(category, s).present_parts}
+
+
 def protocol_input(category: str, shape_seed: int, protocol: str, seed: int = 0, *,
                    shape=None) -> ProtocolInput:
     """Turn one shape into a protocol's input, deterministically from (shape seed, protocol seed).
@@ -298,12 +336,13 @@ def protocol_input(category: str, shape_seed: int, protocol: str, seed: int = 0,
     shape_seed : int
         Generator seed (``data_gen.generate(category, shape_seed)``); held-out shapes have
         ``shape_seed % 5 == 4``, but any seed is accepted.
-    protocol : {"gt", "sine", "jitter"}
+    protocol : {"gt", "sine", "jitter", "mixed"}
     seed : int, default 0
         Protocol seed: with the shape seed it fixes the phase (``sine``) or the scale and
         translation (``jitter``).
     shape : data_gen.LabeledShape, optional
-        The generated shape, when the caller has it already.
+        The generated shape, when the caller has it already (under ``mixed``: the source of
+        the first part).
 
     Returns
     -------
@@ -321,6 +360,15 @@ def protocol_input(category: str, shape_seed: int, protocol: str, seed: int = 0,
     shape_seed, seed = check_seed(shape_seed), check_seed(seed)
     if shape is None:
         shape = data_gen.generate(category, shape_seed)
+    if protocol == "mixed":
+        sources = mixed_sources(category, shape_seed)
+        eroded, originals = {}, {}
+        for name, s in sources.items():
+            source = shape if s == shape_seed else data_gen.generate(category, s)
+            eroded[name] = erode(source.mesh, source.face_labels, source.part_names)[name]
+            originals[name] = source.part_mesh(name)
+        return ProtocolInput(shape=shape, protocol=protocol, parts=eroded, originals=originals,
+                             ground_truth=None, params={"sources": sources})
     eroded = erode(shape.mesh, shape.face_labels, shape.part_names)
     originals = {name: shape.part_mesh(name) for name in eroded}
     rng = np.random.default_rng([seed, shape_seed, _PROTOCOL_CODE[protocol]])
@@ -373,16 +421,24 @@ def joint_gap(parts, joint_mesh) -> float:
     return float(np.mean(np.concatenate(distances))) if distances else math.nan
 
 
-def _outputs(inp: ProtocolInput, result) -> dict:
+def placed_originals(inp: ProtocolInput, result) -> dict:
+    """The un-eroded parts placed as the method placed the eroded ones (before optimisation).
+
+    As given under ``gt`` and ``sine``; under ``jitter`` and ``mixed`` moved by the
+    alignment's per-part transforms (``result.transforms``).
+    """
+    if inp.protocol not in ALIGNED:
+        return dict(inp.originals)
+    return {k: _moved(m, result.transforms[k]["scale"], result.transforms[k]["translation"])
+            for k, m in inp.originals.items()}
+
+
+def _outputs(inp: ProtocolInput, result, naive) -> dict:
     """(mesh, joint gap) of every built-in method for one assembled input."""
     stages = result.stages
     before = _concatenate(list(stages["aligned"].values()) + [stages["raw_joint"]])
     after = _concatenate(list(result.parts.values()) + [stages["optimized_joint"]])
-    if inp.protocol == "jitter":
-        naive = [_moved(m, result.transforms[k]["scale"], result.transforms[k]["translation"])
-                 for k, m in inp.originals.items()]
-    else:
-        naive = list(inp.originals.values())
+    naive = list(naive.values())
     return {"before_opt": (before, joint_gap(stages["aligned"], stages["raw_joint"])),
             "after_opt": (after, joint_gap(result.parts, stages["optimized_joint"])),
             "stitched": (result.mesh, joint_gap(result.parts, result.joint_mesh)),
@@ -395,12 +451,14 @@ def _row(inp, method, mesh, gap, truth_lfd, seconds_method, n_chamfer) -> dict:
     from .metrics import chamfer_distance
     from .stitching import is_manifold
 
-    t = time.perf_counter()
-    cd = chamfer_distance(mesh, inp.ground_truth, n_points=n_chamfer) * 1e3
-    t_cd = time.perf_counter() - t
-    t = time.perf_counter()
-    lfd = light_field_distance(light_field_descriptor(mesh), truth_lfd)
-    t_lfd = time.perf_counter() - t
+    cd = lfd = t_cd = t_lfd = math.nan
+    if inp.ground_truth is not None:
+        t = time.perf_counter()
+        cd = chamfer_distance(mesh, inp.ground_truth, n_points=n_chamfer) * 1e3
+        t_cd = time.perf_counter() - t
+        t = time.perf_counter()
+        lfd = light_field_distance(light_field_descriptor(mesh), truth_lfd)
+        t_lfd = time.perf_counter() - t
     return {"category": inp.category, "protocol": inp.protocol, "shape_seed": int(inp.shape.seed),
             "method": method, "chamfer_x1e3": float(cd), "lfd": float(lfd),
             "watertight": bool(mesh.is_watertight), "manifold": bool(is_manifold(mesh)),
@@ -428,7 +486,7 @@ def evaluate_protocol(category, protocol, *, count: int = 10, seed: int = 0, mod
     Parameters
     ----------
     category : {"chair", "mug"}
-    protocol : {"gt", "sine", "jitter"}
+    protocol : {"gt", "sine", "jitter", "mixed"}
     count : int >= 1, default 10
         Shapes: the held-out seeds 4, 9, 14, ... (:func:`held_out_seeds`).
     seed : int, default 0
@@ -438,8 +496,8 @@ def evaluate_protocol(category, protocol, *, count: int = 10, seed: int = 0, mod
     progress : bool, default True
         A tqdm bar over the shapes.
     methods : dict of str to callable, optional
-        Extra methods (trained baselines): ``fn(parts, inp) -> trimesh.Trimesh`` with
-        ``parts`` the eroded input parts and ``inp`` the :class:`ProtocolInput`.
+        Extra methods (the trained baselines): ``fn(parts, originals, inp) -> trimesh.Trimesh``
+        (see the module docstring).
     tto_rounds, resolution : int
         Passed to :func:`coalesce_lite.assembly.assemble` (its defaults: 25, 128).
     n_chamfer : int, default 16384
@@ -472,30 +530,32 @@ def evaluate_protocol(category, protocol, *, count: int = 10, seed: int = 0, mod
     if model is None:
         model = (load_pretrained("alignment", category)[0], load_pretrained("joints", category)[0])
     names = list(METHODS) + list(extra)
-    rows, warnings = [], {}
+    rows, warnings, stitched = [], {}, {}
     for shape_seed in tqdm(held_out_seeds(count), desc=f"{category}/{protocol}", disable=not progress):
         shape = data_gen.generate(category, shape_seed)
         inp = protocol_input(category, shape_seed, protocol, seed, shape=shape)
         t = time.perf_counter()
-        result = assemble(inp.parts, category, model=model, align=(protocol == "jitter"),
+        result = assemble(inp.parts, category, model=model, align=protocol in ALIGNED,
                           tto_rounds=tto_rounds, resolution=resolution, seed=seed)
         t_assemble = time.perf_counter() - t
         warnings[shape_seed] = list(result.warnings)
+        originals = placed_originals(inp, result)
         outputs = {k: (mesh, gap, t_assemble if k in METHODS[:3] else 0.0)
-                   for k, (mesh, gap) in _outputs(inp, result).items()}
+                   for k, (mesh, gap) in _outputs(inp, result, originals).items()}
         t = time.perf_counter()
-        plain = assemble(inp.parts, category, model=model, align=(protocol == "jitter"),
+        plain = assemble(inp.parts, category, model=model, align=protocol in ALIGNED,
                          tto_rounds=0, resolution=resolution, seed=seed)
         outputs["stitched_no_tto"] = (plain.mesh, joint_gap(plain.parts, plain.joint_mesh),
                                       time.perf_counter() - t)
         for name, fn in extra.items():
             t = time.perf_counter()
-            mesh = fn(inp.parts, inp)
+            mesh = fn(dict(result.stages["aligned"]), dict(originals), inp)
             if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
                 raise ValueError(f"method {name!r} returned {type(mesh).__name__} for shape {shape_seed}, "
                                  "not a non-empty trimesh.Trimesh")
             outputs[name] = (mesh, math.nan, time.perf_counter() - t)
-        truth_lfd = light_field_descriptor(inp.ground_truth)
+        truth_lfd = None if inp.ground_truth is None else light_field_descriptor(inp.ground_truth)
+        stitched[shape_seed] = result.mesh
         for name in names:
             mesh, gap, seconds = outputs[name]
             rows.append(_row(inp, name, mesh, gap, truth_lfd, seconds, n_chamfer))
@@ -503,7 +563,7 @@ def evaluate_protocol(category, protocol, *, count: int = 10, seed: int = 0, mod
                             rows=rows, means=_means(rows, names),
                             settings={"tto_rounds": tto_rounds, "resolution": resolution,
                                       "n_chamfer": n_chamfer},
-                            warnings=warnings)
+                            warnings=warnings, stitched=stitched)
 
 
 # ----------------------------------------------------------------------------- files
@@ -535,7 +595,12 @@ def _markdown(result: EvaluationResult) -> str:
     lines += [f"{result.category}, protocol `{result.protocol}`, {result.count} held-out shapes (seeds "
               f"{seeds}), protocol seed {result.seed}. Means over the shapes; watertight and manifold "
               "are the fractions that pass; LFD is on this library's scale, not the paper's; seconds "
-              "are per shape (the method's: one assembly, shared by its three stages).", "",
+              "are per shape (the method's: one assembly, shared by its three stages).", ""]
+    if result.protocol == "mixed":
+        lines += [f"Parts from different objects: part i from held-out shape seed + 5 i "
+                  f"({', '.join(f'{k} {v}' for k, v in mixed_sources(result.category, 4).items())} for "
+                  "the first). No ground truth: the Chamfer and light field distances do not apply.", ""]
+    lines += [
               "| method | CD x10^3 | LFD | watertight | manifold | joint gap | s method | s CD | s LFD |",
               "|---|---|---|---|---|---|---|---|---|"]
     formats = [("chamfer_x1e3", ".3f"), ("lfd", ".2f"), ("watertight", ".2f"), ("manifold", ".2f"),
@@ -577,6 +642,37 @@ def write_results(result: EvaluationResult, folder) -> tuple:
     csv_path = atomic_write(folder / f"{stem}.csv", lambda f: f.write(text.getvalue().encode()))
     md_path = atomic_write(folder / f"{stem}.md", lambda f: f.write(_markdown(result).encode()))
     return csv_path, md_path
+
+
+def render_stitched(result: EvaluationResult, folder, *, ncols: int = 5) -> Path:
+    """Write ``<category>_<protocol>.png``: the method's stitched mesh of every shape, titled.
+
+    Each title names the shape (under ``mixed``, the source of every part) and
+    whether the mesh is watertight.
+
+    Returns
+    -------
+    Path
+    """
+    import matplotlib.pyplot as plt
+
+    from . import viz
+
+    if not isinstance(result, EvaluationResult):
+        raise ValueError(f"result must be an EvaluationResult, got {type(result).__name__}")
+    if not result.stitched:
+        raise ValueError("the result holds no stitched meshes to render")
+    images, titles = [], []
+    for shape_seed, mesh in result.stitched.items():
+        images.append(viz.render_mesh(mesh, camera=result.category, size=(320, 320)))
+        who = (" + ".join(f"{k} {v}" for k, v in mixed_sources(result.category, shape_seed).items())
+               if result.protocol == "mixed" else f"{result.category} {shape_seed}")
+        titles.append(f"{who}\n{'watertight' if mesh.is_watertight else 'NOT watertight'}")
+    figure = viz.show_grid(images, titles, ncols=min(ncols, len(images)))
+    try:
+        return viz.save_png(figure, Path(folder) / f"{result.category}_{result.protocol}.png")
+    finally:
+        plt.close(figure)
 
 
 def read_rows(path) -> list:

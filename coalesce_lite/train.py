@@ -264,10 +264,14 @@ class _Log:
 
 def _metadata(kind, dataset, config, settings) -> dict:
     import coalesce_lite
-    return {"kind": kind, "category": dataset.category,
+    meta = {"kind": kind, "category": dataset.category,
             "part_names": list(_part_names(dataset)), "config": config,
             "data_config_hash": dataset.config_hash, "data_folder": str(dataset.folder),
             "library_version": coalesce_lite.__version__, "settings": settings}
+    baseline = dataset.config["extras_config"].get("baseline")
+    if baseline is not None:               # a dataset of coalesce_lite.baselines
+        meta["baseline"] = baseline
+    return meta
 
 
 def _part_names(dataset):
@@ -563,8 +567,8 @@ def _pretrain_loss(net, point_decoder, batch):
     return reconstruction_loss(torch.cat(recon), torch.cat(target))
 
 
-def _joint_losses(net, batch, stage: int):
-    """(loss, mse, match) of stages ii (mse only) and iii."""
+def _joint_losses(net, batch, stage: int, alpha: float = losses.ALPHA):
+    """(loss, mse, match) of stages ii (mse only) and iii (mse only too when ``alpha`` is 0)."""
     if stage == 1:
         with torch.no_grad():
             z = net.encode(batch["part_points"], batch["part_normals"], batch["present"])
@@ -572,16 +576,19 @@ def _joint_losses(net, batch, stage: int):
         mse = losses.mse_loss(pred, batch["sample_occupancy"])
         return mse, mse, None
     z = net.encode(batch["part_points"], batch["part_normals"], batch["present"])
+    if alpha == 0:
+        mse = losses.mse_loss(net.decode(z, batch["sample_points"]), batch["sample_occupancy"])
+        return mse, mse, None
     mq, mt = losses.match_queries(batch["match_points"], batch["match_normals"])
     Q = batch["sample_points"].shape[1]
     pred = net.decode(z, torch.cat([batch["sample_points"], mq], dim=1))
     mse = losses.mse_loss(pred[:, :Q], batch["sample_occupancy"])
     match = losses.match_loss(pred[:, Q:], mt)
-    return mse + losses.ALPHA * match, mse, match
+    return mse + alpha * match, mse, match
 
 
 def _joint_epoch(net, point_decoder, data, stage, batch_size, seed, epoch, device, optimizer,
-                 desc, progress):
+                 desc, progress, alpha=losses.ALPHA):
     from tqdm.auto import tqdm
     train = optimizer is not None
     loader = _loader(data, batch_size, seed, epoch, shuffle=train)
@@ -593,7 +600,7 @@ def _joint_epoch(net, point_decoder, data, stage, batch_size, seed, epoch, devic
                 loss = _pretrain_loss(net, point_decoder, batch)
                 parts = (loss, None, None)
             else:
-                parts = _joint_losses(net, batch, stage)
+                parts = _joint_losses(net, batch, stage, alpha)
                 loss = parts[0]
             if train:
                 optimizer.zero_grad(set_to_none=True)
@@ -604,7 +611,7 @@ def _joint_epoch(net, point_decoder, data, stage, batch_size, seed, epoch, devic
             count += n
     means = sums / count
     return (float(means[0]), None if stage == 0 else float(means[1]),
-            float(means[2]) if stage == 2 else None)
+            float(means[2]) if stage == 2 and alpha != 0 else None)
 
 
 def make_point_decoder(net, config: str = "lite") -> torch.nn.ModuleList:
@@ -631,8 +638,8 @@ def _stage_optimizer(net, point_decoder, stage: int, lr: float):
 
 
 def train_joints(data, *, config="lite", epochs=DEFAULT_JOINT_EPOCHS, batch_size=4,
-                 queries=DEFAULT_QUERIES, frame="joint", seed=0, device="cpu", out=None,
-                 resume=None, progress=True, repeat_bars=REPEAT_BARS) -> TrainResult:
+                 queries=DEFAULT_QUERIES, frame="joint", alpha=losses.ALPHA, seed=0, device="cpu",
+                 out=None, resume=None, progress=True, repeat_bars=REPEAT_BARS) -> TrainResult:
     """Train the joint synthesis network in the paper's three stages.
 
     Parameters
@@ -651,6 +658,9 @@ def train_joints(data, *, config="lite", epochs=DEFAULT_JOINT_EPOCHS, batch_size
         stored samples every epoch; stage ii grows from 512 up to it.
     frame : {"joint", "object"}
         The network's coordinate frame (:class:`~coalesce_lite.nn.joint.JointSynthesisNet`).
+    alpha : float, default 0.2
+        Weight of L_match in stage iii (paper: 0.2); 0 trains with L_mse alone
+        (the entire-shape baseline of :mod:`coalesce_lite.baselines`).
     seed : int
     device : str or torch.device
     out : str or Path, optional
@@ -696,8 +706,14 @@ def train_joints(data, *, config="lite", epochs=DEFAULT_JOINT_EPOCHS, batch_size
     if queries > train_data.n_stored:
         raise ValueError(f"queries = {queries} exceeds the {train_data.n_stored} occupancy samples "
                          f"stored per shape in {str(dataset.folder)!r}")
+    try:
+        alpha = float(alpha)
+    except (TypeError, ValueError):
+        raise ValueError(f"alpha must be a number, got {alpha!r}") from None
+    if not np.isfinite(alpha) or alpha < 0:
+        raise ValueError(f"alpha must be a finite number >= 0, got {alpha!r}")
     settings = {"epochs": list(epochs), "batch_size": batch_size, "queries": queries,
-                "frame": frame, "seed": seed, "repeat_bars": int(repeat_bars)}
+                "frame": frame, "alpha": alpha, "seed": seed, "repeat_bars": int(repeat_bars)}
 
     with _fork_rng(device):
         torch.manual_seed(seed)
@@ -744,12 +760,12 @@ def train_joints(data, *, config="lite", epochs=DEFAULT_JOINT_EPOCHS, batch_size
             name = STAGES[stage]
             train_loss, mse, match = _joint_epoch(net, point_decoder, train_data, stage, batch_size,
                                                   seed, epoch, device, optimizer,
-                                                  f"{name} {e + 1}/{epochs[stage]}", progress)
+                                                  f"{name} {e + 1}/{epochs[stage]}", progress, alpha)
             net.eval()
             point_decoder.eval()
             test_loss = None if test_data is None else _joint_epoch(
                 net, point_decoder, test_data, stage, batch_size, seed, epoch, device, None,
-                "test", progress)[0]
+                "test", progress, alpha)[0]
             row = {"epoch": epoch + 1, "stage": name, "stage_epoch": e + 1, "lr": lr,
                    "n_queries": n_queries, "train_loss": train_loss, "train_mse": mse,
                    "train_match": match, "test_loss": test_loss,

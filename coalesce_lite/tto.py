@@ -68,7 +68,10 @@ to 0.07 from their true placement (chair 29's seat by 0.069) and joint sheets
 grown by the decoder steps. The likely cause is the network, not the
 optimiser: the lite networks read about 0 at many inner matching queries
 (notebook 06), so lowering h pulls parts into the joint. The paper's settings
-are kept as the defaults; ``tto_rounds=0`` in ``assemble`` skips the stage.
+stay the defaults of this function; :func:`coalesce_lite.assembly.assemble`
+uses step sizes chosen on *training* shapes instead (``TTO_DEFAULTS``: 2e-4 on
+the transforms, 3e-5 on the decoder; ``benchmarks/tto_validation.py``,
+``results/tto_validation.md``), and ``tto_rounds=0`` there skips the stage.
 
 >>> import data_gen
 >>> from coalesce_lite import erode_points

@@ -299,8 +299,9 @@ def test_bad_tau(tau, message):
     s = shape("toy")
     with pytest.raises(ValueError, match=message):
         erode(s.mesh, s.face_labels, s.part_names, tau=tau)
-    with pytest.raises(ValueError, match=message):
-        erode_points(s.mesh, s.face_labels, s.part_names, tau=tau)
+    if tau != 0.0:        # erode_points takes 0: no erosion (the erosion ablation, test_baselines.py)
+        with pytest.raises(ValueError, match=message):
+            erode_points(s.mesh, s.face_labels, s.part_names, tau=tau)
 
 
 def test_bad_meshes_and_labels():

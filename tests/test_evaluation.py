@@ -148,7 +148,7 @@ def test_csv_and_markdown_round_trip(mug_gt, tmp_path):
             else:
                 assert got[key] == value, key
     text = md_path.read_text()
-    assert text.splitlines()[0] == "`coalesce-lite evaluate --category mug --protocol gt --count 1`"
+    assert text.splitlines()[0] == "`coalesce-lite evaluate --category mug --protocol gt --count 1 --no-baselines`"
     assert "tto_rounds=2" in text                 # non-default settings are stated
     assert sum(line.startswith("| ") for line in text.splitlines()) == 1 + len(METHODS)
     assert f"{mug_gt.means['stitched']['chamfer_x1e3']:.3f}" in text
@@ -158,13 +158,15 @@ def test_csv_and_markdown_round_trip(mug_gt, tmp_path):
 def test_jitter_aligns_and_takes_extra_methods():
     calls = []
 
-    def truth(parts, inp):
-        calls.append(sorted(parts))
+    def truth(parts, originals, inp):
+        calls.append((sorted(parts), sorted(originals)))
+        # the method's placement, not the jittered input: aligned parts differ from inp.parts
+        assert not np.allclose(parts["body"].vertices, inp.parts["body"].vertices)
         return inp.ground_truth
 
     result = evaluate_protocol("mug", "jitter", count=1, methods={"truth": truth}, **SMALL)
     by = {r["method"]: r for r in result.rows}
-    assert calls == [["body", "handle"]] and result.methods == list(METHODS) + ["truth"]
+    assert calls == [(["body", "handle"], ["body", "handle"])] and result.methods == list(METHODS) + ["truth"]
     assert by["truth"]["chamfer_x1e3"] == 0.0 and by["truth"]["lfd"] == 0.0
     # measured: naive 0.26 (moved by the method's transforms), eroded 0.87 (left jittered); margin 2x
     assert by["naive"]["chamfer_x1e3"] < 0.6 * by["eroded"]["chamfer_x1e3"]
@@ -177,7 +179,7 @@ def test_jitter_aligns_and_takes_extra_methods():
     (dict(category="table", protocol="gt"), "category"),
     (dict(category="mug", protocol="rotate"), "protocol"),
     (dict(category="mug", protocol="gt", count=0), "count"),
-    (dict(category="mug", protocol="gt", methods={"eroded": lambda p, i: None}), "methods"),
+    (dict(category="mug", protocol="gt", methods={"eroded": lambda p, o, i: None}), "methods"),
     (dict(category="mug", protocol="gt", methods={"x": 3}), "methods"),
 ])
 def test_bad_input_is_named(kwargs, word):
@@ -208,3 +210,18 @@ def test_cli_evaluate_protocol_argument_errors(tmp_path, capsys):
         assert main(args) == 2
         assert message in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+def test_mixed_protocol_takes_parts_of_different_objects(tmp_path):
+    inp = protocol_input("chair", 4, "mixed")
+    sources = inp.params["sources"]
+    assert [sources[k] for k in ("back", "seat", "leg")] == [4, 9, 14] and inp.ground_truth is None
+    assert len(set(sources.values())) == len(sources) and all(s % 5 == 4 for s in sources.values())
+    result = evaluate_protocol("mug", "mixed", count=1, **SMALL)
+    by = {r["method"]: r for r in result.rows}
+    assert all(math.isnan(r["chamfer_x1e3"]) and math.isnan(r["lfd"]) for r in result.rows)
+    assert by["stitched"]["watertight"] and math.isfinite(by["stitched"]["joint_gap"])
+    assert not any(w.startswith("alignment skipped") for w in result.warnings[4])
+    png = ev.render_stitched(result, tmp_path)
+    assert png.name == "mug_mixed.png" and png.stat().st_size > 1000
+    assert "Parts from different objects" in ev._markdown(result)

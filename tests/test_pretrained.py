@@ -12,7 +12,7 @@ from coalesce_lite.nn.joint import JointSynthesisNet
 from coalesce_lite.pretrained import (FOLDER, available, export_pretrained, load_pretrained,
                                       pretrained_path)
 
-SHIPPED = [(k, c) for k in ("alignment", "joints") for c in ("chair", "mug")]
+SHIPPED = [(k, c) for k in ("alignment", "joints", "uneroded", "whole") for c in ("chair", "mug")]
 
 
 def test_every_model_ships_and_is_small():
@@ -27,7 +27,8 @@ def test_shipped_models_load_with_their_metadata(kind, category):
     net, meta = load_pretrained(kind, category)
     cls = AlignmentNet if kind == "alignment" else JointSynthesisNet
     assert isinstance(net, cls) and not net.training
-    assert meta["category"] == category and meta["kind"] == kind and meta["config"] == "lite"
+    assert meta["category"] == category and meta["config"] == "lite"
+    assert meta["kind"] == kind or (meta["kind"] == "joints" and meta["baseline"] == kind)
     assert meta["part_names"] == list(data_gen.PART_NAMES[category])
     assert "resume" not in meta                               # exported: no optimizer state
     assert "/" not in meta.get("data_folder", "")               # no path of the training machine
@@ -100,11 +101,22 @@ def test_cli_export(tmp_path, mugs, capsys):
 
 def test_shipped_training_times_are_within_the_budgets():
     """benchmarks/training_times.py sums each shipped network's logged epoch times; none is over
-    its budget (measured 14.8 and 3.2 of 20 min for alignment, 58.0 and 49.9 of 90 for joints)."""
+    its budget (measured 14.8 and 3.2 of 20 min for alignment, 58.0 and 49.9 of 90 for joints,
+    25.9 to 31.2 of 90 for the mug baselines: the same epochs on a less busy machine)."""
     import subprocess
     import sys
     from pathlib import Path
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "training_times.py"
     out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, check=True).stdout
-    rows = [line for line in out.splitlines() if line.startswith("| alignment") or line.startswith("| joints")]
-    assert len(rows) == 4 and not any("(over)" in row for row in rows)
+    rows = [line for line in out.splitlines() if "(lite)" in line]
+    assert len(rows) == len(SHIPPED) and not any("(over)" in row for row in rows)
+
+
+def test_the_method_network_is_not_taken_for_a_baseline(tmp_path, monkeypatch):
+    import coalesce_lite.pretrained as pretrained
+    shutil.copy(pretrained_path("joints", "mug"), tmp_path / "whole_mug_lite.pt")
+    monkeypatch.setattr(pretrained, "FOLDER", tmp_path)
+    with pytest.raises(CheckpointError, match="not the 'whole' baseline"):
+        load_pretrained("whole", "mug")
+    with pytest.raises(CheckpointError, match="no pretrained uneroded network"):
+        load_pretrained("uneroded", "mug")

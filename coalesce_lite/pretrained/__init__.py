@@ -19,17 +19,21 @@ from pathlib import Path
 
 from ..checkpoint import KINDS, CheckpointError, load_checkpoint, save_checkpoint
 
-__all__ = ["FOLDER", "available", "pretrained_path", "load_pretrained", "export_pretrained"]
+__all__ = ["FOLDER", "BASELINE_KINDS", "available", "pretrained_path", "load_pretrained",
+           "export_pretrained"]
 
 #: Folder holding the shipped ``.pt`` files.
 FOLDER = Path(__file__).resolve().parent
+#: The trained baselines (:mod:`coalesce_lite.baselines`): joint synthesis networks whose
+#: checkpoints carry ``baseline`` in their metadata, shipped as ``<baseline>_<category>_<config>.pt``.
+BASELINE_KINDS = ("uneroded", "whole")
 
 
 def _check(kind, category, config):
     import data_gen
     from ..checkpoint import CONFIGS
-    if kind not in KINDS:
-        raise ValueError(f"kind must be one of {list(KINDS)}, got {kind!r}")
+    if kind not in KINDS + BASELINE_KINDS:
+        raise ValueError(f"kind must be one of {list(KINDS + BASELINE_KINDS)}, got {kind!r}")
     if category not in data_gen.CATEGORIES:
         raise ValueError(f"category must be one of {list(data_gen.CATEGORIES)}, got {category!r}")
     if config not in CONFIGS:
@@ -57,7 +61,9 @@ def load_pretrained(kind: str, category: str, config: str = "lite", *, device="c
 
     Parameters
     ----------
-    kind : {"alignment", "joints"}
+    kind : {"alignment", "joints", "uneroded", "whole"}
+        The method's networks, or a trained baseline's joint network
+        (:data:`BASELINE_KINDS`).
     category : {"chair", "mug"}
     config : {"lite", "paper"}
         Only ``"lite"`` networks are shipped.
@@ -81,10 +87,17 @@ def load_pretrained(kind: str, category: str, config: str = "lite", *, device="c
     path = pretrained_path(kind, category, config)
     if not path.exists():
         have = ", ".join("/".join(k) for k in available()) or "none"
+        how = (f"'coalesce-lite train {kind} --category {category}'" if kind in KINDS else
+               "the commands in coalesce_lite/pretrained/README.md")
         raise CheckpointError(f"no pretrained {kind} network for {category!r} ({config}) ships "
-                              f"with this package (shipped: {have}); train one with "
-                              f"'coalesce-lite train {kind} --category {category}'")
-    return load_checkpoint(path, kind=kind, category=category, config=config, device=device)
+                              f"with this package (shipped: {have}); train one with {how}")
+    if kind in KINDS:
+        return load_checkpoint(path, kind=kind, category=category, config=config, device=device)
+    model, meta = load_checkpoint(path, kind="joints", category=category, config=config, device=device)
+    if meta.get("baseline") != kind:
+        raise CheckpointError(f"{str(path)!r} holds the {meta.get('baseline') or 'method'!r} "
+                              f"network, not the {kind!r} baseline")
+    return model, meta
 
 
 def export_pretrained(checkpoint, out=None) -> Path:
@@ -106,5 +119,5 @@ def export_pretrained(checkpoint, out=None) -> Path:
     if "data_folder" in meta:                  # only the folder's name: no path of the training machine
         meta["data_folder"] = Path(str(meta["data_folder"])).name
     if out is None:
-        out = pretrained_path(meta["kind"], meta["category"], meta["config"])
+        out = pretrained_path(meta.get("baseline") or meta["kind"], meta["category"], meta["config"])
     return save_checkpoint(out, model, metadata=meta)
