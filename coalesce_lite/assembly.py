@@ -74,8 +74,8 @@ from ._checks import check_network, check_positive_int, check_seed
 from .erosion import boundary_loops
 from .surface import boundary_distance
 
-__all__ = ["Assembly", "assemble", "part_points", "part_clouds", "parts_from", "loop_gaps", "N_POINTS", "N_LOCAL",
-           "MAX_COORDINATE", "TTO_DEFAULTS"]
+__all__ = ["Assembly", "assemble", "part_points", "part_clouds", "parts_from", "loop_gaps", "N_POINTS",
+           "N_LOCAL", "MAX_COORDINATE", "TTO_DEFAULTS"]
 
 #: Points per part fed to the networks, and the local-branch prefix (nearest the joint).
 N_POINTS = 2048

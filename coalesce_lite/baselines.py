@@ -211,7 +211,7 @@ N_LATENT_MATCH = 2048
 
 
 def _clouds(parts, category: str, seed: int):
-    """(P, N, 3) points and normals, (P,) present of placed part meshes (:func:`~coalesce_lite.assembly.part_clouds`)."""
+    """(P, N, 3) points and normals, (P,) present of placed part meshes (``assembly.part_clouds``)."""
     from .assembly import part_clouds
 
     names = data_gen.PART_NAMES[category]

@@ -23,8 +23,8 @@ from the shape seed and the protocol seed (:func:`protocol_input`):
     (in the category's part order) from held-out shape ``seed + 5 i``
     (:func:`mixed_sources`), each where it was in its own object. There is no
     ground truth, so the Chamfer and light field distances are NaN; what
-    remains is the watertight and manifold fractions, the joint gap, and
-    pictures (``coalesce-lite evaluate`` renders the stitched results).
+    remains is the watertight and manifold fractions, the pieces, the joint
+    gap, and pictures (``coalesce-lite evaluate`` renders the stitched results).
 
 The methods evaluated on each input (:data:`METHODS`):
 
@@ -62,7 +62,9 @@ The metrics per (shape, method) are in :data:`COLUMNS`: Chamfer distance x 10^3
 whose sampling floor is 4x lower than at the metric's default 4096), light field
 distance (each mesh rendered once, :mod:`coalesce_lite.lightfield`), watertight
 (``mesh.is_watertight``), manifold (:func:`coalesce_lite.stitching.is_manifold`),
-and the joint boundary gap: the mean distance from the boundary-loop vertices
+pieces (``mesh.body_count``, connected components: a capped part that the joint
+does not reach is a piece of its own, watertight or not) and the joint boundary
+gap: the mean distance from the boundary-loop vertices
 of the placed parts to the joint mesh of that stage (NaN where no joint).
 
 >>> result = evaluate_protocol("mug", "gt", count=1, tto_rounds=2, resolution=64,
@@ -85,20 +87,22 @@ import trimesh
 
 from ._checks import check_positive_int, check_seed
 
-__all__ = ["PROTOCOLS", "METHODS", "BASELINES", "COLUMNS", "ProtocolInput", "EvaluationResult", "held_out_seeds",
-           "mixed_sources", "protocol_input", "sine_warp", "placed_originals", "evaluate_protocol", "write_results", "render_stitched", "read_rows",
+__all__ = ["PROTOCOLS", "METHODS", "BASELINES", "COLUMNS", "ProtocolInput", "EvaluationResult",
+           "held_out_seeds", "mixed_sources", "protocol_input", "sine_warp", "placed_originals",
+           "evaluate_protocol", "write_results", "render_stitched", "read_rows",
            "joint_gap", "command_line"]
 
 PROTOCOLS = ("gt", "sine", "jitter", "mixed")
 #: The built-in methods, in table order.
 METHODS = ("before_opt", "after_opt", "stitched", "stitched_no_tto", "eroded", "naive")
-#: The trained baselines that ``coalesce-lite evaluate`` adds (:func:`coalesce_lite.baselines.baseline_methods`).
+#: The trained baselines that ``coalesce-lite evaluate`` adds
+#: (:func:`coalesce_lite.baselines.baseline_methods`).
 BASELINES = ("whole_shape", "whole_shape_latent", "uneroded_joint")
 #: The columns of a row (and of the CSV), in order.
 COLUMNS = ("category", "protocol", "shape_seed", "method", "chamfer_x1e3", "lfd", "watertight",
-           "manifold", "joint_gap", "seconds_method", "seconds_chamfer", "seconds_lfd")
+           "manifold", "pieces", "joint_gap", "seconds_method", "seconds_chamfer", "seconds_lfd")
 #: The columns averaged over shapes (booleans give the fraction that pass).
-MEAN_COLUMNS = ("chamfer_x1e3", "lfd", "watertight", "manifold", "joint_gap",
+MEAN_COLUMNS = ("chamfer_x1e3", "lfd", "watertight", "manifold", "pieces", "joint_gap",
                 "seconds_method", "seconds_chamfer", "seconds_lfd")
 N_CHAMFER = 16384        # surface samples per mesh for the Chamfer distance
 SINE_AMPLITUDE = 0.02
@@ -462,6 +466,7 @@ def _row(inp, method, mesh, gap, truth_lfd, seconds_method, n_chamfer) -> dict:
     return {"category": inp.category, "protocol": inp.protocol, "shape_seed": int(inp.shape.seed),
             "method": method, "chamfer_x1e3": float(cd), "lfd": float(lfd),
             "watertight": bool(mesh.is_watertight), "manifold": bool(is_manifold(mesh)),
+            "pieces": int(mesh.body_count),
             "joint_gap": float(gap), "seconds_method": float(seconds_method),
             "seconds_chamfer": t_cd, "seconds_lfd": t_lfd}
 
@@ -600,10 +605,10 @@ def _markdown(result: EvaluationResult) -> str:
         lines += [f"Parts from different objects: part i from held-out shape seed + 5 i "
                   f"({', '.join(f'{k} {v}' for k, v in mixed_sources(result.category, 4).items())} for "
                   "the first). No ground truth: the Chamfer and light field distances do not apply.", ""]
-    lines += [
-              "| method | CD x10^3 | LFD | watertight | manifold | joint gap | s method | s CD | s LFD |",
-              "|---|---|---|---|---|---|---|---|---|"]
+    lines += ["| method | CD x10^3 | LFD | watertight | manifold | pieces | joint gap | s method | s CD | s LFD |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
     formats = [("chamfer_x1e3", ".3f"), ("lfd", ".2f"), ("watertight", ".2f"), ("manifold", ".2f"),
+               ("pieces", ".1f"),
                ("joint_gap", ".4f"), ("seconds_method", ".2f"), ("seconds_chamfer", ".3f"),
                ("seconds_lfd", ".2f")]
     for method in result.methods:
@@ -681,7 +686,7 @@ def read_rows(path) -> list:
     Returns
     -------
     list of dict
-        Keys :data:`COLUMNS`; ``shape_seed`` int, ``watertight`` and ``manifold`` bool,
+        Keys :data:`COLUMNS`; ``shape_seed`` and ``pieces`` int, ``watertight`` and ``manifold`` bool,
         the other numbers float, ``category``, ``protocol``, ``method`` str.
     """
     with open(path, newline="") as f:
@@ -692,10 +697,11 @@ def read_rows(path) -> list:
         for raw in reader:
             row = dict(raw)
             row["shape_seed"] = int(row["shape_seed"])
+            row["pieces"] = int(row["pieces"])
             for col in ("watertight", "manifold"):
                 row[col] = row[col] == "true"
             for col in COLUMNS[4:]:
-                if col not in ("watertight", "manifold"):
+                if col not in ("watertight", "manifold", "pieces"):
                     row[col] = float(row[col])
             rows.append(row)
     return rows
