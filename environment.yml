@@ -1,36 +1,149 @@
-# Conda environment for coalesce_lite. It names the same dependencies as
-# pyproject.toml (tests/test_packaging.py fails when the two drift apart) and
-# installs the two local packages, coalesce_lite and data_gen, through pip.
+# Conda environment for coalesce_lite, written by `python .ci/lock.py` from
+# requirements.lock: the same exact versions, installed by pip from PyPI inside
+# a conda Python (tests/test_packaging.py checks that the files agree).
 #   conda env create -f environment.yml && conda activate coalesce-lite
+# On Linux, PyPI's torch wheel is the CUDA build; for the smaller CPU build,
+# install torch==2.13.0 from PyTorch's CPU wheel index first.
 name: coalesce-lite
 channels:
-  - pytorch
   - conda-forge
 dependencies:
   - python=3.11
   - pip
-  - numpy>=1.26
-  - scipy>=1.11
-  - trimesh>=4.0
-  - manifold3d>=3.0
-  - rtree>=1.0
-  - networkx>=3.0
-  - scikit-image>=0.22
-  - matplotlib>=3.8
-  - pillow>=10
-  - pyvista>=0.43
-  - vtk>=9.3
-  - tqdm>=4.66
-  - pytorch>=2.1
-  # development and course tools (the pyproject "dev" extra)
-  - pytest>=8
-  - nbval>=0.11
-  - hypothesis>=6.90
-  - pyyaml>=6
-  - jupyterlab>=4
-  - ipykernel>=6
-  - ipywidgets>=8
-  - nbconvert>=7
-  - nbformat>=5
   - pip:
+      - anyio==4.16.0
+      - argon2-cffi==25.1.0
+      - argon2-cffi-bindings==26.2.0
+      - arrow==1.4.0
+      - asttokens==3.0.2
+      - async-lru==2.5.0
+      - attrs==26.1.0
+      - babel==2.19.0
+      - beautifulsoup4==4.15.0
+      - certifi==2026.10.19.post1
+      - cffi==2.1.1
+      - charset-normalizer==3.5.3
+      - comm==0.2.3
+      - contourpy==1.3.3
+      - coverage==7.18.0
+      - cycler==0.12.1
+      - cyclopts==5.7.6
+      - debugpy==1.8.22
+      - defusedxml==0.7.1
+      - docstring-parser==0.18.0
+      - executing==2.3.0
+      - fastjsonschema==2.22.3
+      - filelock==4.6.1
+      - fonttools==4.69.1
+      - fqdn==1.6.0
+      - fsspec==2026.9.0
+      - h11==0.16.0
+      - httpcore2==2.18.1
+      - httpx2==2.18.1
+      - hypothesis==6.175.0
+      - idna==3.22
+      - imageio==2.38.2
+      - iniconfig==2.3.1
+      - ipykernel==7.4.0
+      - ipython==9.19.1
+      - ipython-pygments-lexers==1.2.0
+      - ipywidgets==8.1.9
+      - isoduration==20.11.0
+      - jedi==0.20.2
+      - jinja2==3.1.6
+      - json5==0.17.3
+      - jsonpointer==3.12
+      - jsonschema==4.26.0
+      - jsonschema-specifications==2025.9.1
+      - jupyter-builder==1.4.0
+      - jupyter-client==8.10.0
+      - jupyter-core==5.9.1
+      - jupyter-events==0.12.1
+      - jupyter-lsp==2.3.1
+      - jupyter-server==2.21.2
+      - jupyter-server-terminals==0.5.4
+      - jupyterlab==4.7.0
+      - jupyterlab-pygments==0.3.0
+      - jupyterlab-server==2.29.0
+      - jupyterlab-widgets==3.0.17
+      - kiwisolver==1.5.1
+      - lark==1.3.1
+      - lazy-loader==0.6
+      - manifold3d==3.5.5
+      - markdown-it-py==4.3.0
+      - markupsafe==3.0.4
+      - matplotlib==3.11.2
+      - matplotlib-inline==0.2.2
+      - mdurl==0.1.2
+      - mistune==3.4.0
+      - mpmath==1.3.0
+      - nbclient==0.11.0
+      - nbconvert==7.18.0
+      - nbformat==5.11.1
+      - nbval==0.11.0
+      - nest-asyncio2==1.7.4
+      - networkx==3.6.1
+      - notebook-shim==0.2.4
+      - numpy==2.4.6
+      - overrides==7.7.0
+      - packaging==26.4
+      - pandocfilters==1.5.1
+      - parso==0.8.8
+      - pexpect==4.9.0
+      - pillow==13.0.0
+      - platformdirs==4.15.1
+      - pluggy==1.7.0
+      - pooch==1.9.0
+      - prometheus-client==0.27.0
+      - prompt-toolkit==3.0.53
+      - psutil==7.2.2
+      - ptyprocess==0.7.0
+      - pure-eval==0.2.4
+      - pycparser==3.12
+      - pygments==2.21.0
+      - pyparsing==3.3.3
+      - pytest==9.2.0
+      - python-dateutil==4.0.0
+      - python-json-logger==4.2.0
+      - pyvista==0.49.3
+      - pyvista-validation==0.2.2
+      - pyyaml==6.0.5
+      - pyzmq==27.3.0
+      - referencing==0.37.0
+      - requests==2.34.2
+      - rfc3339-validator==0.1.4
+      - rfc3986-validator==0.1.1
+      - rfc3987-syntax==1.1.0
+      - rich==15.0.0
+      - rich-rst==2.2.0
+      - rpds-py==2026.9.1
+      - rtree==1.4.1
+      - scikit-image==0.26.0
+      - scipy==1.17.1
+      - scooby==0.12.1
+      - send2trash==2.2.0
+      - setuptools==84.2.1
+      - six==1.17.0
+      - sortedcontainers==2.4.0
+      - soupsieve==4.1.5
+      - stack-data==0.6.3
+      - sympy==1.14.0
+      - terminado==0.19.0
+      - tifffile==2026.3.3
+      - torch==2.13.0
+      - tornado==6.6.2
+      - tqdm==4.70.2
+      - traitlets==5.16.1
+      - trimesh==5.2.5
+      - truststore==0.10.5
+      - turbohtml==1.16.5
+      - typing-extensions==4.16.0
+      - tzdata==2026.6
+      - uri-template==1.3.0
+      - urllib3==2.8.1
+      - vtk==9.7.2
+      - wcwidth==0.9.6
+      - webcolors==25.10.0
+      - websocket-client==1.9.2
+      - widgetsnbextension==4.0.16
       - -e .[dev]

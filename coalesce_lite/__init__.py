@@ -7,6 +7,7 @@ erosion   : point erosion (network inputs) and mesh erosion with boundary loops
 occupancy : exact inside/outside tests for watertight meshes
 sampling  : joint-focused occupancy samples (paper section 3.2)
 viz       : headless renders and figures (imported on demand: ``coalesce_lite.viz``)
+versions  : installed package versions against ``requirements.lock`` (notebook 00)
 
 Learning (imported on demand, they load torch)
 ---------------------------------------------

@@ -1,73 +1,159 @@
-"""environment.yml (conda) and pyproject.toml (pip) must name the same dependencies."""
+"""The three dependency files agree: pyproject.toml (ranges), requirements.lock (exact
+versions, written by .ci/lock.py) and environment.yml (conda, the same pins)."""
+import importlib.util
 import re
-import sys
 import tomllib
+from importlib import metadata
 from pathlib import Path
 
+import pytest
 import yaml
+from packaging.markers import default_environment
+from packaging.requirements import Requirement
+
+from coalesce_lite.versions import check_versions, read_lock, version_report
 
 ROOT = Path(__file__).resolve().parents[1]
-# conda-forge / pytorch channel names that differ from the PyPI names
-CONDA_TO_PYPI = {"pytorch": "torch"}
 
 
-def _split(req: str):
-    m = re.match(r"^\s*([A-Za-z0-9_.\-]+)\s*(.*)$", req)
-    assert m, f"cannot parse requirement {req!r}"
-    return m.group(1).lower().replace("_", "-"), m.group(2).replace(" ", "")
+def _lock_module():
+    spec = importlib.util.spec_from_file_location("ci_lock", ROOT / ".ci" / "lock.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
-def _pyproject():
-    data = tomllib.loads((ROOT / "pyproject.toml").read_text())
-    project = data["project"]
-    reqs = list(project["dependencies"]) + list(project["optional-dependencies"]["dev"])
-    return dict(_split(r) for r in reqs)
+lock_tool = _lock_module()
 
 
-def _conda():
-    env = yaml.safe_load((ROOT / "environment.yml").read_text())
-    deps, pip_section = {}, None
-    for item in env["dependencies"]:
-        if isinstance(item, dict):
-            pip_section = item["pip"]
+def _readme_command(tag):
+    lines = (ROOT / "README.md").read_text().splitlines()
+    start = next(i for i, line in enumerate(lines) if f"<!-- ci:{tag} -->" in line)
+    fence = next(i for i in range(start, len(lines)) if lines[i].startswith("```"))
+    return lines[fence + 1]
+
+
+def _conda_pins(env_text):
+    env = yaml.safe_load(env_text)
+    pip_section = next(item["pip"] for item in env["dependencies"] if isinstance(item, dict))
+    pins = {}
+    for line in pip_section:
+        if "==" in line:
+            name, version = line.split("==")
+            pins[lock_tool.canonical(name)] = version
+    return env, pip_section, pins
+
+
+def pyproject_problems(pyproject_text, pins):
+    """Requirements of pyproject.toml that the lock leaves out or pins outside their range."""
+    project = tomllib.loads(pyproject_text)["project"]
+    problems = []
+    for line in list(project["dependencies"]) + list(project["optional-dependencies"]["dev"]):
+        req = Requirement(line)
+        name = lock_tool.canonical(req.name)
+        if name not in pins:
+            problems.append(f"{req.name} is not in the lock")
+        elif not req.specifier.contains(pins[name], prereleases=True):
+            problems.append(f"{req.name}=={pins[name]} is outside pyproject's {req.specifier}")
+    return problems
+
+
+def test_lock_covers_pyproject_within_its_ranges():
+    assert pyproject_problems((ROOT / "pyproject.toml").read_text(), read_lock(ROOT / "requirements.lock")) == []
+
+
+def test_drift_is_detected():
+    """The comparison fails on a lock that drops a package or pins outside a range (guards the guard)."""
+    pins = read_lock(ROOT / "requirements.lock")
+    text = (ROOT / "pyproject.toml").read_text()
+    without_scipy = {k: v for k, v in pins.items() if k != "scipy"}
+    assert pyproject_problems(text, without_scipy) == ["scipy is not in the lock"]
+    assert pyproject_problems(text, {**pins, "manifold3d": "4.0.0"}) == [
+        "manifold3d==4.0.0 is outside pyproject's <4,>=3.0"]
+
+
+def test_pyproject_bounds_manifold3d_below_4():
+    """manifold3d 4 triangulates booleans differently: every stored notebook number moved."""
+    deps = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
+    spec = next(Requirement(d).specifier for d in deps if Requirement(d).name == "manifold3d")
+    assert not spec.contains("4.0.0") and spec.contains("3.5.5")
+
+
+def test_lock_and_conda_env_are_what_the_lock_script_writes():
+    """Both files come from .ci/lock.py and the same pins: hand edits or a stale one fail here."""
+    pins = read_lock(ROOT / "requirements.lock")
+    assert (ROOT / "requirements.lock").read_text() == lock_tool.lock_text(pins)
+    assert (ROOT / "environment.yml").read_text() == lock_tool.conda_text(pins)
+    env, pip_section, conda_pins = _conda_pins((ROOT / "environment.yml").read_text())
+    assert conda_pins == pins
+    assert "-e .[dev]" in pip_section and "python=3.11" in env["dependencies"]
+
+
+def test_lock_is_closed_under_the_installed_requirements():
+    """Every package a locked package requires (on this platform) is locked too."""
+    pins = read_lock(ROOT / "requirements.lock")
+    env = default_environment()
+    missing = set()
+    for name in pins:
+        try:
+            requires = metadata.requires(name) or []
+        except metadata.PackageNotFoundError:
+            missing.add(f"{name} (locked but not installed: set up with the README's command)")
             continue
-        name, spec = _split(item)
-        if name in ("python", "pip"):
-            continue
-        deps[CONDA_TO_PYPI.get(name, name)] = spec
-    return deps, pip_section
+        for line in requires:
+            req = Requirement(line)
+            if req.marker is not None and not req.marker.evaluate({**env, "extra": ""}):
+                continue
+            if lock_tool.canonical(req.name) not in pins:
+                missing.add(f"{req.name} (required by {name})")
+    assert not missing, sorted(missing)
 
 
-def test_same_dependencies_and_versions():
-    pip_deps = _pyproject()
-    conda_deps, _ = _conda()
-    missing_in_conda = sorted(set(pip_deps) - set(conda_deps))
-    missing_in_pip = sorted(set(conda_deps) - set(pip_deps))
-    assert not missing_in_conda, f"in pyproject.toml but not environment.yml: {missing_in_conda}"
-    assert not missing_in_pip, f"in environment.yml but not pyproject.toml: {missing_in_pip}"
-    differ = {k: (pip_deps[k], conda_deps[k]) for k in pip_deps if pip_deps[k] != conda_deps[k]}
-    assert not differ, f"version bounds differ (pyproject, conda): {differ}"
+def test_readme_and_ci_install_through_the_lock():
+    setup = _readme_command("setup")
+    assert "-r requirements.lock" in setup and '-e ".[dev]"' in setup, setup
+    ci = (ROOT / ".ci" / "run").read_text()
+    torch_first = re.search(r"pip install (torch==[0-9.]+)", ci)
+    assert torch_first and torch_first.group(1) == f"torch=={read_lock(ROOT / 'requirements.lock')['torch']}"
+    assert lock_tool.TORCH == torch_first.group(1)
 
 
-def test_conda_installs_local_packages_through_pip():
-    _, pip_section = _conda()
-    assert pip_section is not None, "environment.yml needs a pip: section"
-    assert any(re.fullmatch(r"-e\s+\.(\[dev\])?", p) for p in pip_section), pip_section
-    data = tomllib.loads((ROOT / "pyproject.toml").read_text())
-    include = data["tool"]["setuptools"]["packages"]["find"]["include"]
+def test_conda_env_installs_local_packages():
+    include = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]["find"]["include"]
     assert {"coalesce_lite*", "data_gen*"} <= set(include), include
 
 
-def test_drift_is_detected(tmp_path, monkeypatch):
-    """The comparison itself must fail on a drifted file (guards the guard)."""
-    env = yaml.safe_load((ROOT / "environment.yml").read_text())
-    env["dependencies"] = [d for d in env["dependencies"] if not (isinstance(d, str) and d.startswith("scipy"))]
-    (tmp_path / "environment.yml").write_text(yaml.safe_dump(env))
-    (tmp_path / "pyproject.toml").write_text((ROOT / "pyproject.toml").read_text())
-    monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
-    try:
-        test_same_dependencies_and_versions()
-    except AssertionError as err:
-        assert "scipy" in str(err)
-    else:
-        raise AssertionError("a missing scipy in environment.yml went unnoticed")
+def test_parse_freeze_drops_local_labels_and_pip_and_refuses_garbage():
+    pins = lock_tool.parse_freeze("Torch==2.13.0+cpu\nscikit_image==0.26.0\npip==23.2.1\n-e git+x#egg=coalesce_lite\n")
+    assert pins == {"scikit-image": "0.26.0", "torch": "2.13.0"}
+    with pytest.raises(ValueError, match="cannot read"):
+        lock_tool.parse_freeze("torch==2.13.0\nnumpy>=1\n")
+    with pytest.raises(ValueError, match="no torch"):
+        lock_tool.parse_freeze("numpy==2.0\n")
+
+
+def test_read_lock_errors(tmp_path):
+    with pytest.raises(ValueError, match="no lock file"):
+        read_lock(tmp_path / "missing.lock")
+    bad = tmp_path / "bad.lock"
+    bad.write_text("# header\nnumpy==2.4.6\nscipy>=1.11\n")
+    with pytest.raises(ValueError, match="line 3 is not an exact"):
+        read_lock(bad)
+    empty = tmp_path / "empty.lock"
+    empty.write_text("# nothing\n")
+    with pytest.raises(ValueError, match="pins no package"):
+        read_lock(empty)
+
+
+def test_check_versions_flags_what_differs(tmp_path):
+    numpy_version = metadata.version("numpy")
+    lock = tmp_path / "requirements.lock"
+    lock.write_text(f"numpy=={numpy_version}\nscipy==0.0.1\n")
+    rows = check_versions(["numpy", "scipy", "no-such-package-here"], lock=lock)
+    assert [r.ok for r in rows] == [True, False, False]
+    assert rows[2].installed is None and rows[2].locked is None
+    report = version_report(rows)
+    assert "WARNING: scipy" in report and "WARNING: numpy" not in report
+    assert "WARNING: no-such-package-here is missing" in report
+    with pytest.raises(ValueError, match="sequence of names"):
+        check_versions("numpy", lock=lock)
