@@ -38,6 +38,11 @@ in the dilated joint volume):
   same 5 minutes). Procedural data is cheap, so the mug model trains on
   2000 generated mugs.
 
+Both loops compute the PointNet++ sampling and grouping indices of each
+part cloud once and look them up in later epochs (``index_cache``;
+:class:`~coalesce_lite.nn.pointnet2.IndexCache`): the same losses, bit for
+bit, in less time (``benchmarks/bench_training.py``).
+
 Both loops are seeded (the weights from ``torch.manual_seed(seed)``, each
 epoch's shuffling and query subsets from ``(seed, epoch)``; ``num_workers=0``;
 the caller's global random state is left as it was), show tqdm progress
@@ -63,6 +68,7 @@ True
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import time
@@ -77,11 +83,13 @@ from data_gen.io import atomic_write
 from . import losses
 from ._checks import check_positive_float, check_positive_int, check_seed
 from .checkpoint import CONFIGS, CheckpointError, check_device, read_checkpoint, save_checkpoint
+from .nn.pointnet2 import IndexCache, cache_indices
 from .training_data import N_TARGET, REPEAT_BARS, AlignmentData, JointData, open_training_dataset
 
 __all__ = ["train_alignment", "train_joints", "TrainResult", "alignment_loss",
            "reconstruction_loss", "mean_transform", "make_point_decoder", "pretrain_lr",
-           "query_count", "full_lr", "DEFAULT_ALIGNMENT_EPOCHS", "DEFAULT_JOINT_EPOCHS", "STAGES"]
+           "query_count", "full_lr", "DEFAULT_ALIGNMENT_EPOCHS", "DEFAULT_JOINT_EPOCHS", "STAGES",
+           "INDEX_CACHE_BYTES"]
 
 #: Alignment epochs by default (paper: 200); 14.9 min for 800 chairs here (pretrained/README.md).
 DEFAULT_ALIGNMENT_EPOCHS = 20
@@ -94,6 +102,9 @@ DECODER_LR = 1e-3                  # stage ii, the decoder alone
 FULL_LR, FULL_LR_MIN = 3e-4, 1e-4  # stage iii, everything: 3e-4, then 1e-4 for its last quarter
 FIRST_QUERIES = 512                # stage ii starts with this many queries per shape
 DEFAULT_QUERIES = 2048             # queries per shape per step at the end of stage ii and in stage iii
+#: Most bytes of PointNet++ indices one training run caches (``index_cache=True``); clouds beyond
+#: that are computed at every step. Sizes per shape in benchmarks/README.md ("Training steps").
+INDEX_CACHE_BYTES = 4 * 2 ** 30
 
 
 @dataclass
@@ -284,6 +295,15 @@ def _fork_rng(device):
     return torch.random.fork_rng(devices=devices)
 
 
+def _index_memo(index_cache):
+    """A :func:`~coalesce_lite.nn.pointnet2.cache_indices` block with a fresh cache, or nothing for False."""
+    if not isinstance(index_cache, (bool, np.bool_)):
+        raise ValueError(f"index_cache must be True or False, got {index_cache!r}")
+    if not index_cache:
+        return contextlib.nullcontext()
+    return cache_indices(IndexCache(max_bytes=INDEX_CACHE_BYTES))
+
+
 # --------------------------------------------------------------------------- alignment
 
 def alignment_loss(translation, scale, batch) -> torch.Tensor:
@@ -386,7 +406,7 @@ def _alignment_epoch(model, data, batch_size, seed, epoch, device, optimizer, ba
 
 def train_alignment(data, *, config="lite", epochs=DEFAULT_ALIGNMENT_EPOCHS, batch_size=8, lr=1e-3,
                     seed=0, device="cpu", out=None, resume=None, progress=True,
-                    repeat_bars=REPEAT_BARS) -> TrainResult:
+                    repeat_bars=REPEAT_BARS, index_cache=True) -> TrainResult:
     """Train the part alignment network on a training dataset.
 
     Parameters
@@ -411,6 +431,14 @@ def train_alignment(data, *, config="lite", epochs=DEFAULT_ALIGNMENT_EPOCHS, bat
         tqdm progress bars.
     repeat_bars : int, default 4
         Copies of each bar-back chair in the training split.
+    index_cache : bool, default True
+        Compute the PointNet++ sampling and grouping indices of every part
+        cloud once and look them up in later epochs
+        (:func:`~coalesce_lite.nn.pointnet2.cache_indices`; the parts never
+        change between epochs), up to :data:`INDEX_CACHE_BYTES` (4 GiB) of
+        indices. The losses and weights are bit-identical either way; False
+        recomputes them at every step (the code before the cache, for
+        ``benchmarks/bench_training.py``).
 
     The loss is :func:`alignment_loss` (point-to-point L2 against the
     ground-truth placement; its docstring says why not EMD). The network
@@ -446,7 +474,7 @@ def train_alignment(data, *, config="lite", epochs=DEFAULT_ALIGNMENT_EPOCHS, bat
     settings = {"epochs": epochs, "batch_size": batch_size, "lr": lr, "seed": seed,
                 "repeat_bars": int(repeat_bars), "loss": "point-to-point L2"}
 
-    with _fork_rng(device):
+    with _fork_rng(device), _index_memo(index_cache):
         torch.manual_seed(seed)
         init_t, init_s = mean_transform(dataset)
         model = AlignmentNet(train_data.part_names, config=config, init_scale=init_s,
@@ -639,7 +667,8 @@ def _stage_optimizer(net, point_decoder, stage: int, lr: float):
 
 def train_joints(data, *, config="lite", epochs=DEFAULT_JOINT_EPOCHS, batch_size=4,
                  queries=DEFAULT_QUERIES, frame="joint", alpha=losses.ALPHA, seed=0, device="cpu",
-                 out=None, resume=None, progress=True, repeat_bars=REPEAT_BARS) -> TrainResult:
+                 out=None, resume=None, progress=True, repeat_bars=REPEAT_BARS,
+                 index_cache=True) -> TrainResult:
     """Train the joint synthesis network in the paper's three stages.
 
     Parameters
@@ -672,6 +701,10 @@ def train_joints(data, *, config="lite", epochs=DEFAULT_JOINT_EPOCHS, batch_size
         run only in stages that have not finished yet.
     progress : bool
     repeat_bars : int, default 4
+    index_cache : bool, default True
+        As :func:`train_alignment`: the indices of the fixed part clouds are
+        computed in their first epoch and looked up afterwards, in all three
+        stages and the test passes (same losses, less time).
 
     Returns
     -------
@@ -715,7 +748,7 @@ def train_joints(data, *, config="lite", epochs=DEFAULT_JOINT_EPOCHS, batch_size
     settings = {"epochs": list(epochs), "batch_size": batch_size, "queries": queries,
                 "frame": frame, "alpha": alpha, "seed": seed, "repeat_bars": int(repeat_bars)}
 
-    with _fork_rng(device):
+    with _fork_rng(device), _index_memo(index_cache):
         torch.manual_seed(seed)
         net = JointSynthesisNet(train_data.part_names, config=config, frame=frame).to(device)
         point_decoder = make_point_decoder(net, config).to(device)

@@ -264,3 +264,83 @@ def test_reuse_farthest_points_is_exact_under_scale_and_translation():
         enc(xyz, nrm)
         wrong = enc(other, nrm)
     assert not torch.allclose(wrong, enc(other, nrm))
+
+
+def _encode_with_grads(enc, xyz, nrm):
+    """Output and weight gradients of one forward/backward (for exact comparisons)."""
+    enc.zero_grad()
+    out = enc(xyz, nrm)
+    (out ** 2).sum().backward()
+    return out.detach(), [p.grad.clone() for p in enc.parameters()]
+
+
+def test_index_cache_is_exact_in_any_batch():
+    """Cached indices give bit-identical outputs and gradients, whatever the batch composition."""
+    from coalesce_lite.nn.pointnet2 import IndexCache, cache_indices
+    g = torch.Generator().manual_seed(0)
+    enc = make_encoder("B", "lite", seed=0)
+    xyz = torch.rand(5, 2048, 3, generator=g) - 0.5
+    nrm = torch.nn.functional.normalize(torch.randn(5, 2048, 3, generator=g), dim=-1)
+    batches = [[0, 1, 2], [2, 0], [4, 1, 3, 2], [3, 3]]       # hits, new rows, a row twice
+    want = [_encode_with_grads(enc, xyz[b], nrm[b]) for b in batches]
+    cache = IndexCache()
+    with cache_indices(cache) as active:
+        assert active is cache
+        got = [_encode_with_grads(enc, xyz[b], nrm[b]) for b in batches]
+    for (out_w, grads_w), (out_g, grads_g) in zip(want, got):
+        assert torch.equal(out_w, out_g)
+        assert all(torch.equal(a, b) for a, b in zip(grads_w, grads_g))
+    # two local layers; rows 0-2, then 4 and 3 computed once each, everything else looked up
+    assert (cache.misses, cache.hits, len(cache)) == (2 * 5, 2 * (2 + 4 + 2 - 2), 2 * 5)
+    # lite B: 128 x (1 + 32) + 32 x (1 + 32) numbers per cloud, int16 (2 bytes)
+    assert cache.nbytes == 5 * 2 * (128 * 33 + 32 * 33)
+    xyz64, nrm64 = xyz[:2].double(), nrm[:2].double()        # another dtype: its own entries
+    with cache_indices(cache):
+        out64 = enc.double()(xyz64, nrm64)
+    assert torch.equal(out64, enc(xyz64, nrm64)) and len(cache) == 2 * 7
+
+
+def test_index_cache_never_serves_stale_indices():
+    """A changed cloud (even by one ulp, in place, same tensor and shape) is a miss, never a stale hit."""
+    from coalesce_lite.nn.pointnet2 import IndexCache, cache_indices
+    g = torch.Generator().manual_seed(1)
+    enc = make_encoder("C", "lite", seed=0)
+    xyz = torch.rand(2, 512, 3, generator=g) - 0.5
+    nrm = torch.nn.functional.normalize(torch.randn(2, 512, 3, generator=g), dim=-1)
+    other = torch.rand(2, 512, 3, generator=g) - 0.5            # same shape, other clouds
+    with torch.no_grad():
+        want = enc(other, nrm)
+    cache = IndexCache()
+    with cache_indices(cache), torch.no_grad():
+        enc(xyz, nrm)
+        assert torch.equal(enc(other, nrm), want)
+        misses = cache.misses
+        xyz[1, 7, 0] = torch.nextafter(xyz[1, 7, 0], torch.tensor(1.0))   # in place, one ulp
+        reused = enc(xyz, nrm)
+        assert cache.misses > misses
+    with torch.no_grad():
+        assert torch.equal(reused, enc(xyz, nrm))
+    # the sampling parameters are part of the key: another layer spec never shares entries
+    layer = SetAbstraction(64, 0.05, 32, [16], in_features=0)
+    with cache_indices(cache), torch.no_grad():
+        _, f = layer(xyz)
+    assert torch.equal(f, layer(xyz)[1])
+
+
+def test_index_cache_limit_and_bad_arguments():
+    from coalesce_lite.nn.pointnet2 import IndexCache, cache_indices
+    enc = make_encoder("C", "lite", seed=0)
+    xyz, nrm = torch.rand(2, 512, 3), torch.rand(2, 512, 3)
+    full = IndexCache(max_bytes=0)                 # stores nothing, still computes right
+    with cache_indices(full), torch.no_grad():
+        out = enc(xyz, nrm)
+        assert torch.equal(enc(xyz, nrm), out)
+    assert len(full) == 0 and full.nbytes == 0 and full.misses == 8
+    full.clear()
+    assert (full.hits, full.misses) == (0, 0)
+    for bad in (-1, 1.5, True, "1GB"):
+        with pytest.raises(ValueError, match="max_bytes must be an int >= 0 or None"):
+            IndexCache(max_bytes=bad)
+    with pytest.raises(ValueError, match="cache must be an IndexCache or None, got dict"):
+        with cache_indices({}):
+            pass

@@ -201,6 +201,27 @@ def test_joints_three_stages_deterministic_and_resume(tmp_path, mugs, chairs):
         train_joints(chairs, epochs=(1, 1, 2), resume=tmp_path / "ref.pt", **kw)
 
 
+def test_index_cache_trains_bit_identically(mugs, chairs):
+    """Cached sampling/grouping indices change the time only: same losses (==), same weights."""
+    from coalesce_lite.nn import pointnet2
+    keys = ("train_loss", "train_mse", "train_match", "test_loss")
+    # one epoch a stage: the stages and the test pass share one cache
+    kw = dict(epochs=(1, 1, 1), batch_size=2, seed=2, progress=False)
+    cached = train_joints(mugs, index_cache=True, **kw)
+    plain = train_joints(mugs, index_cache=False, **kw)
+    assert _losses(cached.history, keys) == _losses(plain.history, keys)
+    for p, q in zip(cached.model.parameters(), plain.model.parameters()):
+        assert torch.equal(p, q)
+    # chairs: a chair without arms (subsets of rows) and a bar back that comes 4 times an epoch
+    kw = dict(epochs=1, batch_size=3, seed=2, progress=False)
+    cached = train_alignment(chairs, index_cache=True, **kw)
+    plain = train_alignment(chairs, index_cache=False, **kw)
+    assert _losses(cached.history) == _losses(plain.history)
+    for p, q in zip(cached.model.parameters(), plain.model.parameters()):
+        assert torch.equal(p, q)
+    assert pointnet2._MEMO is None                     # the cache is gone after training
+
+
 def test_pretraining_learns(mugs):
     run = train_joints(mugs, epochs=(4, 0, 0), batch_size=2, progress=False)
     first, last = run.history[0]["train_loss"], run.history[-1]["train_loss"]
@@ -217,6 +238,7 @@ def test_pretraining_learns(mugs):
     (dict(lr=-1.0), "lr must be a positive number"),
     (dict(seed=-3), "seed"),
     (dict(device="toaster"), "device must be a torch device"),
+    (dict(index_cache="yes"), "index_cache must be True or False"),
 ])
 def test_bad_alignment_arguments(mugs, kwargs, message):
     with pytest.raises(ValueError, match=message):

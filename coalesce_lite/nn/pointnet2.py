@@ -33,6 +33,7 @@ torch.Size([2, 128])
 """
 from __future__ import annotations
 
+import hashlib
 import math
 from contextlib import contextmanager
 from typing import NamedTuple, Sequence
@@ -45,6 +46,7 @@ from .._checks import check_seed
 __all__ = [
     "SASpec", "ENCODER_SPECS", "farthest_point_sample", "ball_query", "group_points",
     "SetAbstraction", "PointNet2Encoder", "make_encoder", "reuse_farthest_points",
+    "IndexCache", "cache_indices",
 ]
 
 
@@ -268,7 +270,30 @@ def _mlp(widths: Sequence[int], in_dim: int, device=None) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
-_FPS_MEMO: dict | None = None
+# The index memo active inside ``reuse_farthest_points()`` / ``cache_indices()``: None (compute
+# everything), a _FirstPicks or an IndexCache. SetAbstraction.forward asks it for its indices.
+_MEMO = None
+
+
+def _local_indices(layer, xyz: torch.Tensor):
+    """FPS picks (B, M) and ball-query neighbourhoods (B, M, k) of ``layer`` on ``xyz``, no memo."""
+    with torch.no_grad():
+        xyz = xyz.detach()
+        centers = farthest_point_sample(xyz, layer.n_centers)
+        return centers, ball_query(xyz, group_points(xyz, centers), layer.radius, layer.k)
+
+
+class _FirstPicks:
+    """The memo of :func:`reuse_farthest_points`: a layer's first FPS picks per input shape."""
+
+    def __init__(self):
+        self.picks = {}
+
+    def indices(self, layer, xyz: torch.Tensor):
+        key = (id(layer), tuple(xyz.shape), str(xyz.device))
+        if key not in self.picks:
+            self.picks[key] = farthest_point_sample(xyz, layer.n_centers)
+        return self.picks[key], None            # the neighbourhoods are recomputed
 
 
 @contextmanager
@@ -282,9 +307,12 @@ def reuse_farthest_points():
     parts again at every step, so it computes the picks once: inside the block a
     layer reuses the picks it made for the first input of the same shape (keyed by
     the layer and the input's shape). About a third of an encoder pass is FPS.
+    The ball-query neighbourhoods are recomputed (the radius does not scale).
 
     Only use it where every call of a layer sees the same clouds up to a scale and
     a translation of each cloud (one batch row each): anything else gets wrong picks.
+    For clouds that repeat exactly (training epochs) use :func:`cache_indices`,
+    which is keyed by the clouds' contents and never reuses a wrong pick.
 
     Example
     -------
@@ -296,27 +324,150 @@ def reuse_farthest_points():
     >>> bool(torch.allclose(b, enc(2.0 * xyz + 1.0, nrm)))
     True
     """
-    global _FPS_MEMO
-    previous, _FPS_MEMO = _FPS_MEMO, {}
+    global _MEMO
+    previous, _MEMO = _MEMO, _FirstPicks()
     try:
         yield
     finally:
-        _FPS_MEMO = previous
+        _MEMO = previous
 
 
-def _centers(layer, xyz: torch.Tensor, m: int) -> torch.Tensor:
-    if _FPS_MEMO is None:
-        return farthest_point_sample(xyz, m)
-    key = (id(layer), tuple(xyz.shape), str(xyz.device))
-    if key not in _FPS_MEMO:
-        _FPS_MEMO[key] = farthest_point_sample(xyz, m)
-    return _FPS_MEMO[key]
+class IndexCache:
+    """Exact memo of the FPS picks and ball-query neighbourhoods of set abstraction layers.
+
+    Both are pure functions of a layer's sampling parameters ``(n_centers,
+    radius, k)`` and of the cloud ``xyz[b]`` (FPS starts at point 0 and
+    breaks ties by index; no randomness), computed row by row: batching never
+    changes a row's result. So an entry is keyed by those parameters, the
+    cloud's dtype, point count and device type, and the SHA-256 digest of the
+    cloud's bytes. A cloud seen before (the same part of the same shape in
+    another epoch, in whatever batch) gets exactly the indices it would get
+    computed afresh; any other cloud - another shape, the same shape shifted by
+    one ulp - is a miss and is computed. Nothing has to be invalidated.
+
+    Entries live on the CPU, as int16 when the cloud has at most 32767 points
+    (int32 otherwise): ``M * (1 + k)`` numbers per cloud and layer. Hashing a
+    cloud copies it to the CPU first (a device sync on CUDA).
+
+    Parameters
+    ----------
+    max_bytes : int, optional
+        Stop storing new entries once the stored indices reach this many bytes
+        (lookups still hit, misses are then computed every time); ``None``: no
+        limit.
+
+    Attributes
+    ----------
+    hits, misses : int
+        Clouds (batch rows) served from the cache and computed.
+    nbytes : int
+        Bytes of stored indices (not counting the Python objects of an entry:
+        its key and tensor, under 1 kB).
+
+    Example
+    -------
+    >>> enc = PointNet2Encoder(ENCODER_SPECS["lite"]["C"])
+    >>> xyz, nrm = torch.rand(2, 512, 3), torch.rand(2, 512, 3)
+    >>> cache = IndexCache()
+    >>> with cache_indices(cache):
+    ...     a = enc(xyz, nrm)
+    ...     b = enc(xyz.flip(0), nrm.flip(0))        # both rows served from the cache
+    >>> torch.equal(a, b.flip(0)), torch.equal(a, enc(xyz, nrm)), (cache.hits, cache.misses)
+    (True, True, (4, 4))
+    """
+
+    def __init__(self, max_bytes: int | None = None):
+        if max_bytes is not None and (isinstance(max_bytes, bool) or not isinstance(max_bytes, int)
+                                      or max_bytes < 0):
+            raise ValueError(f"max_bytes must be an int >= 0 or None (no limit), got {max_bytes!r}")
+        self.max_bytes = max_bytes
+        self._entries: dict = {}
+        self.hits = self.misses = self.nbytes = 0
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def clear(self) -> None:
+        """Drop every entry and reset the counters."""
+        self._entries.clear()
+        self.hits = self.misses = self.nbytes = 0
+
+    def indices(self, layer, xyz: torch.Tensor):
+        """``(centers, idx)`` of local ``layer`` on ``xyz`` (B, N, 3): (B, M) and (B, M, k) int64."""
+        b, n, _ = xyz.shape
+        m, k = layer.n_centers, layer.k
+        rows = xyz.detach().to("cpu").contiguous().view(torch.uint8).numpy()   # any dtype
+        head = (m, layer.radius, k, str(xyz.dtype), n, xyz.device.type)
+        keys = [head + (hashlib.sha256(rows[i].data).digest(),) for i in range(b)]
+        found = [self._entries.get(key) for key in keys]
+        missing = [i for i, e in enumerate(found) if e is None]
+        self.hits += b - len(missing)
+        self.misses += len(missing)
+        if missing:
+            sub = xyz if len(missing) == b else xyz[torch.tensor(missing, device=xyz.device)]
+            centers, idx = _local_indices(layer, sub)
+            packed = torch.cat([centers[:, :, None], idx], dim=2).cpu()     # (b', M, 1 + k)
+            packed = packed.to(torch.int16 if n <= 32767 else torch.int32)
+            for j, i in enumerate(missing):
+                found[i] = packed[j].clone()
+                if self.max_bytes is None or self.nbytes + found[i].nbytes <= self.max_bytes:
+                    if keys[i] not in self._entries:          # a cloud twice in one batch
+                        self._entries[keys[i]] = found[i]
+                        self.nbytes += found[i].nbytes
+            if len(missing) == b:
+                return centers, idx
+        packed = torch.stack(found).to(device=xyz.device, dtype=torch.long)
+        return packed[:, :, 0], packed[:, :, 1:]
+
+
+@contextmanager
+def cache_indices(cache: IndexCache | None = None):
+    """Inside this block every :class:`SetAbstraction` layer takes its indices from ``cache``.
+
+    The FPS picks and ball-query neighbourhoods of a cloud the cache has seen are
+    looked up instead of computed; the results are exactly those of the
+    uncached computation (see :class:`IndexCache`), so only the time changes.
+    Worth it where the same clouds come again and again: training epochs.
+
+    Parameters
+    ----------
+    cache : IndexCache, optional
+        A cache to fill and use (keep it to reuse it in another block);
+        default: a new one.
+
+    Yields
+    ------
+    IndexCache
+        The cache in use.
+
+    Example
+    -------
+    >>> enc = PointNet2Encoder(ENCODER_SPECS["lite"]["C"])
+    >>> xyz, nrm = torch.rand(1, 512, 3), torch.rand(1, 512, 3)
+    >>> with cache_indices() as cache:
+    ...     for epoch in range(3):
+    ...         out = enc(xyz, nrm)
+    >>> cache.misses, cache.hits, len(cache)      # two local layers, first pass computed
+    (2, 4, 2)
+    """
+    if cache is None:
+        cache = IndexCache()
+    if not isinstance(cache, IndexCache):
+        raise ValueError(f"cache must be an IndexCache or None, got {type(cache).__name__}")
+    global _MEMO
+    previous, _MEMO = _MEMO, cache
+    try:
+        yield cache
+    finally:
+        _MEMO = previous
 
 
 class SetAbstraction(nn.Module):
     """One PointNet++ set abstraction layer, ``SA(n_centers, radius, k, widths)``.
 
-    Centres by :func:`farthest_point_sample`, neighbourhoods by :func:`ball_query`;
+    Centres by :func:`farthest_point_sample`, neighbourhoods by :func:`ball_query`
+    (inside :func:`cache_indices` looked up in an :class:`IndexCache`, inside
+    :func:`reuse_farthest_points` the centres of the layer's first call);
     each neighbour contributes ``[xyz - centre, features]`` (3 + in_features numbers)
     to a shared MLP (``nn.Linear`` + ReLU per width), max-pooled over the neighbours.
     ``n_centers=None`` is the global layer SA(1, inf, inf, ...): one "centre" at the
@@ -387,9 +538,13 @@ class SetAbstraction(nn.Module):
         else:
             if self.n_centers > n:
                 raise ValueError(f"set abstraction needs at least n_centers={self.n_centers} points, got {n}")
-            centers = _centers(self, xyz, self.n_centers)             # (B, M)
+            if _MEMO is None:
+                centers, idx = farthest_point_sample(xyz, self.n_centers), None
+            else:
+                centers, idx = _MEMO.indices(self, xyz)                # (B, M), (B, M, k) or None
             new_xyz = group_points(xyz, centers)                       # (B, M, 3)
-            idx = ball_query(xyz, new_xyz, self.radius, self.k)        # (B, M, k)
+            if idx is None:
+                idx = ball_query(xyz, new_xyz, self.radius, self.k)    # (B, M, k)
             local = group_points(xyz, idx) - new_xyz[:, :, None]       # (B, M, k, 3)
             grouped = None if not self.in_features else group_points(features, idx)
         x = local if grouped is None else torch.cat([local, grouped], dim=-1)
