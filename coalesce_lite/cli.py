@@ -46,6 +46,9 @@ def _parser() -> argparse.ArgumentParser:
                        help="store only the labelled meshes, no points or samples")
     build.add_argument("--overwrite", action="store_true",
                        help="rebuild a folder that holds a dataset of another configuration")
+    build.add_argument("--families", default="classic",
+                       help="comma-separated design families to draw from (default: %(default)s; "
+                            "see data_gen.FAMILIES)")
 
     derive = dsub.add_parser("derive", help="derive a trained baseline's dataset from the method's "
                              "(coalesce_lite.baselines)")
@@ -114,6 +117,9 @@ def _parser() -> argparse.ArgumentParser:
                          "different objects, no ground truth (also writes a PNG of the results)")
     ev.add_argument("--count", type=int, default=10, help="held-out shapes (default: %(default)s)")
     ev.add_argument("--seed", type=int, default=0, help="protocol seed (default: %(default)s)")
+    ev.add_argument("--family", default="classic",
+                    help="with --protocol: the design family of the test shapes (data_gen.FAMILIES; "
+                         "default: %(default)s); results go to <category>-<family>_<protocol>.*")
     ev.add_argument("--no-baselines", action="store_true",
                     help="with --protocol: leave out the trained baselines (entire shape, with and "
                          "without latent optimisation; joints on un-eroded parts)")
@@ -216,7 +222,7 @@ def _evaluate_protocol(args) -> int:
         from .baselines import baseline_methods
         methods = baseline_methods(args.category, seed=args.seed)
     result = evaluate_protocol(args.category, args.protocol, count=args.count, seed=args.seed,
-                               progress=True, methods=methods)
+                               progress=True, methods=methods, family=args.family)
     csv_path, md_path = write_results(result, args.results)
     written = f"{csv_path} and {md_path}"
     if args.protocol == "mixed":             # no ground truth: the pictures are part of the result
@@ -341,7 +347,8 @@ def main(argv=None) -> int:
             ds = build_training_dataset(args.category, args.count, args.out, seed=args.seed,
                                         tau=args.tau, n_samples=args.samples,
                                         resolution=args.resolution, shapes_only=args.shapes_only,
-                                        overwrite=args.overwrite)
+                                        overwrite=args.overwrite,
+                                        families=tuple(f.strip() for f in args.families.split(",")))
             print(f"{len(ds)} {args.category} shapes in {args.out} "
                   f"({len(ds.train)} train, {len(ds.test)} test; configuration {ds.config_hash})")
         elif args.command == "data" and args.data_command == "derive":

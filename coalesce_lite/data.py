@@ -98,7 +98,7 @@ def training_extras(tau: float, n_samples: int, resolution: int):
 
 def build_training_dataset(category, count, out, *, seed=0, tau=None, n_samples=16384,
                            resolution=256, shapes_only=False, progress=True,
-                           overwrite=False) -> "data_gen.Dataset":
+                           overwrite=False, families=data_gen.dataset.DEFAULT_FAMILIES) -> "data_gen.Dataset":
     """Build (or resume) a training dataset: shapes, part points, occupancy samples.
 
     Parameters
@@ -123,6 +123,10 @@ def build_training_dataset(category, count, out, *, seed=0, tau=None, n_samples=
     progress : bool, default True
     overwrite : bool, default False
         Rebuild a folder that holds a dataset of another configuration.
+    families : tuple of str, default ("classic",)
+        Design families to draw the shapes from (``data_gen.FAMILIES[category]``);
+        each shape's family follows from its seed (:func:`data_gen.dataset.family_of`),
+        so the split is the same whatever the families. Leave one out to hold it out.
 
     Returns
     -------
@@ -131,18 +135,18 @@ def build_training_dataset(category, count, out, *, seed=0, tau=None, n_samples=
     Raises
     ------
     ValueError
-        Bad category, count, tau, n_samples, resolution or folder (see
+        Bad category, count, tau, n_samples, resolution, families or folder (see
         :func:`data_gen.build_dataset`).
     """
     if category not in data_gen.CATEGORIES:
         raise ValueError(f"unknown category {category!r}: expected one of {list(data_gen.CATEGORIES)}")
     if shapes_only:
         return data_gen.build_dataset(category, count, out, seed=seed, progress=progress,
-                                      overwrite=overwrite)
+                                      overwrite=overwrite, families=families)
     tau = check_tau(DEFAULT_TAU[category] if tau is None else tau)
     n_samples = check_positive_int(n_samples, "n_samples")
     resolution = check_positive_int(resolution, "resolution")
     extras, extras_config = training_extras(tau, n_samples, resolution)
     return data_gen.build_dataset(category, count, out, seed=seed, extras=extras,
                                   extras_config=extras_config, progress=progress,
-                                  overwrite=overwrite)
+                                  overwrite=overwrite, families=families)

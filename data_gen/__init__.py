@@ -6,9 +6,9 @@
 (True, ['back', 'seat', 'leg', 'arm'])
 """
 from .solid import LabeledShape, Part, build_shape
-from .generate import CATEGORIES, PART_NAMES, generate
+from .generate import CATEGORIES, FAMILIES, PART_NAMES, generate
 from .dataset import Dataset, build_dataset, load_dataset
 
-__all__ = ["generate", "LabeledShape", "Part", "build_shape", "CATEGORIES", "PART_NAMES",
+__all__ = ["generate", "LabeledShape", "Part", "build_shape", "CATEGORIES", "FAMILIES", "PART_NAMES",
            "Dataset", "build_dataset", "load_dataset"]
 __version__ = "0.1.0"

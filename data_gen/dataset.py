@@ -22,6 +22,7 @@ key                 dtype, shape    meaning
 ``index``           int64 ()        position ``i`` in the dataset
 ``seed``            int64 ()        generator seed, ``seed + i``
 ``style``           str ()          JSON object of the discrete style choices
+``family``          str ()          design family (``"classic"``, ``"stool"``, ...)
 ``params``          str ()          JSON object of the continuous parameters
 ``config_hash``     str ()          hash of the configuration (see below)
 *extras*            any numeric     arrays returned by ``extras(shape)``
@@ -29,21 +30,38 @@ key                 dtype, shape    meaning
 
 :meth:`Dataset.load` decodes the scalar entries (``style`` and ``params`` to
 dicts, ``part_names`` to a list, ...) and returns the arrays as they are.
+Files written before families existed have no ``family`` entry: they load
+as ``"classic"``.
 
 Manifest
 --------
 ``manifest.json`` holds ``format`` (``"coalesce_lite-dataset"``),
 ``format_version`` (1), ``config`` (``category``, ``count``, ``seed``,
-``generator``, ``generator_version``, ``extras_config``), ``config_hash``,
+``generator``, ``generator_version``, ``extras_config`` and, only when it is
+not the default ``("classic",)``, ``families``), ``config_hash``,
 ``complete`` (false while a build runs or after an interrupt), ``split`` (the
 rule and the ``train``/``test`` index lists) and ``shapes`` (per shape: file,
-seed, split, style).
+seed, split, style and, only with non-default ``families``, ``family``).
+
+Families
+--------
+``build_dataset(..., families=("classic", "stool"))`` mixes design families
+(``data_gen.FAMILIES``).  Shape ``i`` gets the family
+``families[k]`` with ``k`` drawn from ``default_rng([FAMILY_STREAM, seed + i])``
+(:func:`family_of`): a stream of its own, so the split (by seed) is the same
+as without families, and a shape's family depends only on its seed and the
+``families`` tuple (in its order).  The tuple is part of the configuration
+hash; the default ``("classic",)`` leaves ``config`` (and so the hash) and
+the manifest exactly as they were before families existed, so that older
+datasets stay valid.  To hold one family out, build it into another folder
+(``families=("stool",)``) and train on a dataset without it.
 
 Configuration hash
 ------------------
 The first 16 hex digits of the sha256 of the canonical JSON (sorted keys, no
 spaces) of everything that decides a shape file's content: format version,
-category, first seed, generator name and version, and ``extras_config``.
+category, first seed, generator name and version, ``extras_config`` and
+(when not the default) ``families``.
 ``count`` is *not* hashed: shape ``i`` depends only on ``seed + i``, so a
 dataset can grow (build 64, later 128) and keep its first files.  Building
 into a folder whose manifest (or whose shape files) carry a different hash is
@@ -81,8 +99,8 @@ import numpy as np
 
 from .io import atomic_write
 
-__all__ = ["Dataset", "build_dataset", "load_dataset", "config_hash", "split_of",
-           "FORMAT_VERSION"]
+__all__ = ["Dataset", "build_dataset", "load_dataset", "config_hash", "split_of", "family_of",
+           "FORMAT_VERSION", "DEFAULT_FAMILIES"]
 
 FORMAT = "coalesce_lite-dataset"
 FORMAT_VERSION = 1
@@ -90,6 +108,13 @@ MANIFEST = "manifest.json"
 SPLIT_RULE = "test if generator seed % 5 == 4, else train"
 _RESERVED = ("vertices", "faces", "face_labels", "part_names", "category", "index", "seed",
              "style", "params", "config_hash")
+#: Keys that extras may not use: the reserved ones and ``family`` (optional in
+#: a shape file: files from before families existed lack it).
+_NOT_EXTRAS = _RESERVED + ("family",)
+#: The families of a dataset unless told otherwise (the original generator).
+DEFAULT_FAMILIES = ("classic",)
+#: Entropy word of the family stream (``"FAMI"``), apart from every generator stream.
+FAMILY_STREAM = 0x46414D49
 
 
 def shape_file(i: int) -> str:
@@ -104,6 +129,40 @@ def split_of(seed: int) -> str:
     ['train', 'train', 'train', 'train', 'test', 'train']
     """
     return "test" if int(seed) % 5 == 4 else "train"
+
+
+def family_of(seed: int, families) -> str:
+    """The family of the shape with generator seed ``seed`` in a dataset of ``families``.
+
+    One family: that one.  Several: ``families[k]`` with ``k`` uniform,
+    drawn from ``numpy.random.default_rng([FAMILY_STREAM, seed])``.
+
+    >>> family_of(7, ("classic",))
+    'classic'
+    >>> family_of(7, ("classic", "stool")) == family_of(7, ("classic", "stool"))
+    True
+    """
+    families = tuple(families)
+    if len(families) == 1:
+        return families[0]
+    k = int(np.random.default_rng([FAMILY_STREAM, int(seed)]).integers(len(families)))
+    return families[k]
+
+
+def _check_families(category, families) -> tuple:
+    from .generate import FAMILIES
+    if isinstance(families, str) or not isinstance(families, (tuple, list)):
+        raise ValueError(f"families must be a tuple of family names, got {families!r}")
+    families = tuple(families)
+    valid = FAMILIES.get(category, ())
+    if not families:
+        raise ValueError(f"families must name at least one family: expected some of {valid}")
+    for f in families:
+        if not isinstance(f, str) or f not in valid:
+            raise ValueError(f"unknown {category} family {f!r}: expected some of {valid}")
+    if len(set(families)) != len(families):
+        raise ValueError(f"families lists a family twice: {families}")
+    return families
 
 
 def config_hash(config: dict) -> str:
@@ -178,7 +237,7 @@ def _write_manifest(folder: Path, manifest: dict) -> None:
     atomic_write(folder / MANIFEST, lambda f: f.write(text.encode("utf-8")))
 
 
-def _shape_arrays(shape, i: int, chash: str, extras) -> dict:
+def _shape_arrays(shape, i: int, chash: str, extras, family: str = "classic") -> dict:
     arrays = {
         "vertices": np.asarray(shape.mesh.vertices, dtype=np.float64),
         "faces": np.asarray(shape.mesh.faces, dtype=np.int64),
@@ -190,6 +249,7 @@ def _shape_arrays(shape, i: int, chash: str, extras) -> dict:
         "style": np.array(json.dumps(shape.style, sort_keys=True)),
         "params": np.array(json.dumps(shape.params, sort_keys=True)),
         "config_hash": np.array(chash),
+        "family": np.array(str(family)),
     }
     if extras is not None:
         extra = extras(shape)
@@ -198,8 +258,8 @@ def _shape_arrays(shape, i: int, chash: str, extras) -> dict:
         for key, value in extra.items():
             if not isinstance(key, str) or not key.isidentifier():
                 raise ValueError(f"extras key {key!r} is not a valid array name")
-            if key in _RESERVED:
-                raise ValueError(f"extras key {key!r} clashes with a reserved key {_RESERVED}")
+            if key in _NOT_EXTRAS:
+                raise ValueError(f"extras key {key!r} clashes with a reserved key {_NOT_EXTRAS}")
             value = np.asarray(value)
             if value.dtype == object:
                 raise ValueError(f"extras[{key!r}] has dtype object; only numeric or string arrays "
@@ -230,7 +290,7 @@ def _generator_version(generator) -> tuple[str, str]:
 
 
 def build_dataset(category, count, out, *, seed=0, extras=None, extras_config=None, progress=True,
-                  overwrite=False, generator=None) -> "Dataset":
+                  overwrite=False, generator=None, families=DEFAULT_FAMILIES) -> "Dataset":
     """Generate ``count`` shapes into folder ``out`` (or resume an earlier build).
 
     Parameters
@@ -257,6 +317,12 @@ def build_dataset(category, count, out, *, seed=0, extras=None, extras_config=No
     generator : callable, optional
         ``generator(category, seed) -> LabeledShape``; default
         :func:`data_gen.generate`. Its name goes into the hash (for tests).
+        With non-default ``families`` it is called as
+        ``generator(category, seed, family=name)``.
+    families : tuple of str, default ("classic",)
+        Design families (``data_gen.FAMILIES[category]``) to draw from; each
+        shape's family is :func:`family_of` its seed.  Part of the hash
+        unless it is the default.
 
     Returns
     -------
@@ -265,8 +331,9 @@ def build_dataset(category, count, out, *, seed=0, extras=None, extras_config=No
     Raises
     ------
     ValueError
-        Unknown category, count < 1, bad seed, ``out`` is a file or not
-        writable, or ``out`` holds a dataset with a different configuration.
+        Unknown category or family, count < 1, bad seed, ``out`` is a file
+        or not writable, or ``out`` holds a dataset with a different
+        configuration (other families included).
 
     Examples
     --------
@@ -275,6 +342,7 @@ def build_dataset(category, count, out, *, seed=0, extras=None, extras_config=No
     '...16 hex digits...'
     """
     _check_args(category, count, seed, extras, extras_config)
+    families = _check_families(category, families)
     count, seed = int(count), int(seed)
     folder = _prepare_folder(out)
     gen_name, gen_version = _generator_version(generator)
@@ -282,6 +350,9 @@ def build_dataset(category, count, out, *, seed=0, extras=None, extras_config=No
         from .generate import generate as generator
     config = {"format_version": FORMAT_VERSION, "category": category, "count": count, "seed": seed,
               "generator": gen_name, "generator_version": gen_version, "extras_config": extras_config}
+    mixed = families != DEFAULT_FAMILIES
+    if mixed:  # the default adds nothing: older datasets keep their hash
+        config["families"] = list(families)
     chash = config_hash(config)
 
     _check_existing(folder, chash, overwrite)
@@ -299,20 +370,26 @@ def build_dataset(category, count, out, *, seed=0, extras=None, extras_config=No
     try:
         for i in range(count):
             path = folder / shape_file(i)
+            family = family_of(seed + i, families)
             found = _existing_shape(path) if path.exists() else None
             if found is not None and found[:2] == (chash, i):
                 style = found[2]
                 kept += 1
             else:
                 try:
-                    shape = generator(category, seed + i)
+                    if mixed:
+                        shape = generator(category, seed + i, family=family)
+                    else:
+                        shape = generator(category, seed + i)
                 except ValueError as err:
                     raise ValueError(f"shape {i} ({category}, seed {seed + i}) failed: {err}") from err
-                arrays = _shape_arrays(shape, i, chash, extras)
+                arrays = _shape_arrays(shape, i, chash, extras, family)
                 atomic_write(path, lambda f: np.savez(f, **arrays))
                 style = dict(shape.style)
-            records.append({"file": path.name, "seed": seed + i, "split": split_of(seed + i),
-                            "style": style})
+            record = {"file": path.name, "seed": seed + i, "split": split_of(seed + i), "style": style}
+            if mixed:
+                record["family"] = family
+            records.append(record)
             bar.update(1)
             if kept:
                 bar.set_postfix(kept=kept, refresh=False)
@@ -379,6 +456,11 @@ class Dataset:
     styles : list of dict
         Style choices of each shape, read from the manifest (no file opened),
         e.g. to oversample ``back == "bars"`` chairs.
+    families : list of str
+        Design family of each shape, from the manifest (``"classic"`` for
+        every shape of a dataset built with the default families).
+    family_options : tuple of str
+        The ``families`` the dataset was built with (``("classic",)`` by default).
 
     Examples
     --------
@@ -397,6 +479,8 @@ class Dataset:
         self.paths = [self.folder / s["file"] for s in shapes]
         self.seeds = [int(s["seed"]) for s in shapes]
         self.styles = [dict(s["style"]) for s in shapes]
+        self.families = [str(s.get("family", "classic")) for s in shapes]
+        self.family_options = tuple(self.config.get("families", DEFAULT_FAMILIES))
         self.train_indices = list(manifest["split"]["train"])
         self.test_indices = list(manifest["split"]["test"])
         self.train = [self.paths[i] for i in self.train_indices]
@@ -429,7 +513,8 @@ class Dataset:
             ``vertices`` (V,3) float64, ``faces`` (F,3) int64, ``face_labels``
             (F,) int64, the extras arrays as stored; decoded: ``part_names``
             list of str, ``category`` str, ``index`` and ``seed`` int,
-            ``style`` and ``params`` dicts, ``config_hash`` str.
+            ``style`` and ``params`` dicts, ``config_hash`` str, ``family``
+            str (``"classic"`` for files written before families existed).
         """
         i = self._index(i)
         with np.load(self.paths[i], allow_pickle=False) as data:
@@ -438,6 +523,7 @@ class Dataset:
             raise ValueError(f"{self.paths[i].name} carries hash {out['config_hash']}, "
                              f"the manifest {self.config_hash}: rebuild the dataset")
         out["part_names"] = [str(n) for n in out["part_names"]]
+        out["family"] = str(out.get("family", "classic"))
         for key in ("category", "config_hash"):
             out[key] = str(out[key])
         for key in ("index", "seed"):

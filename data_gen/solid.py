@@ -90,6 +90,10 @@ class LabeledShape:
     params : dict of str to float
         The continuous dimensions that were drawn (in generator units, before
         normalisation).
+    family : str
+        The design family of the generator (``data_gen.FAMILIES``); default
+        ``"classic"``.  It is kept here and not in :attr:`style`, so that
+        classic shapes' ``style`` dicts stay as they always were.
     """
 
     mesh: trimesh.Trimesh
@@ -99,6 +103,7 @@ class LabeledShape:
     seed: int
     style: dict
     params: dict
+    family: str = "classic"
     _pieces: list = field(default_factory=list, repr=False)  # (label, planes)
     _holes: list = field(default_factory=list, repr=False)   # (label, planes)
 
@@ -149,7 +154,7 @@ def _part_solid(part: Part) -> "mf.Manifold":
 
 
 def build_shape(category: str, part_names, parts: dict, *, seed: int, style: dict,
-                params: dict) -> LabeledShape:
+                params: dict, family: str = "classic") -> LabeledShape:
     """Union labelled parts into one normalised :class:`LabeledShape`.
 
     Parameters
@@ -162,6 +167,8 @@ def build_shape(category: str, part_names, parts: dict, *, seed: int, style: dic
     seed : int
     style, params : dict
         Stored on the result for later use (oversampling rare styles).
+    family : str, default "classic"
+        Stored as :attr:`LabeledShape.family`.
 
     Raises
     ------
@@ -210,5 +217,5 @@ def build_shape(category: str, part_names, parts: dict, *, seed: int, style: dic
         holes += [(lab, transformed(s)) for s in part.holes]
     return LabeledShape(mesh=mesh, face_labels=face_labels, part_names=part_names,
                         category=category, seed=int(seed), style=dict(style),
-                        params={k: float(v) for k, v in params.items()},
+                        params={k: float(v) for k, v in params.items()}, family=str(family),
                         _pieces=pieces, _holes=holes)

@@ -342,3 +342,136 @@ def test_training_dataset_bad_settings(tmp_path):
     with pytest.raises(ValueError, match="unknown category"):
         build_training_dataset("table", 1, tmp_path, progress=False)
     assert not list(tmp_path.iterdir())
+
+
+# ----------------------------------------------------------------------------- design families
+
+def toy_family(category, seed, family="classic"):
+    """toy() whose style says which family was asked for."""
+    shape = toy(category, seed)
+    shape.style = {**shape.style, "asked": family}
+    shape.family = family
+    return shape
+
+
+toy_family.__qualname__ = "toy"
+
+
+def test_default_families_keep_config_manifest_and_hash(tmp_path):
+    plain = build(tmp_path / "a", 6, seed=2)
+    explicit = build(tmp_path / "b", 6, seed=2, families=("classic",))
+    assert explicit.config == plain.config and explicit.config_hash == plain.config_hash
+    assert "families" not in plain.config
+    # the hash of the default configuration is what it was before families existed
+    config = {"format_version": 1, "category": "mug", "count": 6, "seed": 2,
+              "generator": f"{__name__}.toy", "generator_version": "custom", "extras_config": None}
+    assert plain.config == config and plain.config_hash == config_hash(config)
+    m = json.loads((tmp_path / "a" / "manifest.json").read_text())
+    assert all(sorted(s) == ["file", "seed", "split", "style"] for s in m["shapes"])
+    assert plain.families == ["classic"] * 6 and plain.family_options == ("classic",)
+    assert plain.load(0)["family"] == "classic"
+    # a list is the same configuration as a tuple
+    assert build(tmp_path / "b", 6, seed=2, families=["classic"]).config_hash == plain.config_hash
+
+
+def test_families_are_drawn_from_the_seed(tmp_path):
+    from data_gen.dataset import family_of
+    fams = ("classic", "rimmed", "bowl")
+    ds = build(tmp_path, 30, seed=5, families=fams, generator=toy_family)
+    assert ds.config["families"] == list(fams) and ds.family_options == fams
+    assert ds.families == [family_of(5 + i, fams) for i in range(30)]
+    assert set(ds.families) == set(fams)
+    for i in (0, 7, 29):
+        d = ds.load(i)
+        assert d["family"] == ds.families[i] and d["style"]["asked"] == ds.families[i]
+    m = json.loads((tmp_path / "manifest.json").read_text())
+    assert [s["family"] for s in m["shapes"]] == ds.families
+    # the split is the one of the plain dataset (by seed)
+    plain = build(tmp_path / "plain", 30, seed=5)
+    assert ds.test_indices == plain.test_indices and ds.train_indices == plain.train_indices
+    assert ds.config_hash != plain.config_hash
+    # a shape's family depends on its seed only: a grown dataset keeps them
+    grown = build(tmp_path, 40, seed=5, families=fams, generator=toy_family)
+    assert grown.families[:30] == ds.families
+    assert [family_of(s, ("bowl",)) for s in range(5)] == ["bowl"] * 5
+
+
+def test_other_families_are_refused(tmp_path):
+    ds = build(tmp_path, 3, families=("classic", "bowl"), generator=toy_family)
+    for other in [("classic",), ("bowl", "classic"), ("classic", "bowl", "rimmed")]:
+        with pytest.raises(ValueError, match="another configuration"):
+            build(tmp_path, 3, families=other, generator=toy_family)
+    assert load_dataset(tmp_path).config_hash == ds.config_hash
+    new = build(tmp_path, 3, families=("bowl",), generator=toy_family, overwrite=True)
+    assert new.families == ["bowl"] * 3 and new.config_hash != ds.config_hash
+
+
+@pytest.mark.parametrize("families,match", [(("stool",), "unknown mug family 'stool'"), ((), "at least one"),
+                                            ("classic", "tuple"), (("bowl", "bowl"), "twice"),
+                                            ((None,), "unknown mug family")])
+def test_bad_families(tmp_path, families, match):
+    with pytest.raises(ValueError, match=match):
+        build(tmp_path, 2, families=families, generator=toy_family)
+    assert not list(tmp_path.iterdir())
+
+
+def test_files_without_family_load_as_classic(tmp_path):
+    ds = build(tmp_path, 1)
+    with np.load(ds.paths[0]) as f:
+        arrays = {k: f[k] for k in f.files if k != "family"}  # as written before families existed
+    np.savez(ds.paths[0], **arrays)
+    assert load_dataset(tmp_path).load(0)["family"] == "classic"
+    gen = Counting()
+    build(tmp_path, 1, generator=gen)
+    assert gen.seeds == []  # the older file is still valid: not rebuilt
+    with pytest.raises(ValueError, match="reserved"):
+        build(tmp_path / "x", 1, extras=lambda s: {"family": np.zeros(1)}, extras_config={})
+
+
+def test_data_gen_cli_with_families(tmp_path, capsys):
+    from data_gen.__main__ import main
+    out = tmp_path / "c"
+    assert main(["build", "--category", "chair", "--count", "3", "--out", str(out), "--seed", "10",
+                 "--families", "stool,cantilever", "--quiet"]) == 0
+    assert "stool,cantilever" in capsys.readouterr().out
+    ds = load_dataset(out)
+    assert ds.config["families"] == ["stool", "cantilever"] and set(ds.families) <= {"stool", "cantilever"}
+    for i in range(3):
+        d = ds.load(i)
+        ref = data_gen.generate("chair", 10 + i, family=ds.families[i])
+        assert d["family"] == ds.families[i]
+        np.testing.assert_array_equal(d["vertices"], ref.mesh.vertices)
+        np.testing.assert_array_equal(d["face_labels"], ref.face_labels)
+        assert d["style"] == ref.style and d["params"] == ref.params
+    assert main(["build", "--category", "chair", "--count", "3", "--out", str(out), "--seed", "10",
+                 "--quiet"]) == 2
+    assert "another configuration" in capsys.readouterr().err
+    assert main(["build", "--category", "chair", "--count", "1", "--out", str(tmp_path / "d"),
+                 "--families", "classic,teapot", "--quiet"]) == 2
+    assert "teapot" in capsys.readouterr().err
+    # the real generator's default configuration and hash are those of datasets built before families
+    assert main(["build", "--category", "chair", "--count", "2", "--out", str(tmp_path / "e"), "--seed", "4",
+                 "--quiet"]) == 0
+    plain = load_dataset(tmp_path / "e")
+    assert plain.config == {"format_version": 1, "category": "chair", "count": 2, "seed": 4,
+                            "generator": "data_gen.generate", "generator_version": "0.1.0",
+                            "extras_config": None}
+    assert plain.config_hash == "254f990631154275" and plain.families == ["classic", "classic"]
+
+
+def test_training_dataset_mixes_families_and_refuses_unknown_ones(tmp_path):
+    """coalesce-lite data build --families: each shape's family follows from its seed, the arrays are there."""
+    from coalesce_lite.cli import main
+    from data_gen.dataset import family_of
+
+    families = ("classic", "bowl", "top_handle")
+    assert main(["data", "build", "--category", "mug", "--count", "5", "--out", str(tmp_path / "mix"),
+                 "--samples", "256", "--resolution", "32", "--families", ",".join(families)]) == 0
+    ds = load_dataset(tmp_path / "mix")
+    assert ds.families == [family_of(s, families) for s in range(5)]
+    assert len(set(ds.families)) > 1
+    item = ds.load(0)
+    assert item["sample_points"].shape == (256, 3) and item["part_points"].shape == (2, 2048, 3)
+    assert main(["data", "build", "--category", "mug", "--count", "2", "--out", str(tmp_path / "bad"),
+                 "--samples", "256", "--resolution", "32", "--families", "classic,teapot"]) == 2
+    assert not (tmp_path / "bad" / "shape_00000.npz").exists()

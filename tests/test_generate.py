@@ -247,3 +247,121 @@ def test_primitives_refuse_bad_input():
         pr.rounded_box((1, 1, 1), 0.6)
     with pytest.raises(ValueError, match="polyline"):
         pr.tube([(0, 0, 0)], 0.1)
+
+
+# ----------------------------------------------------------------------------- design families
+
+NEW_FAMILIES = [(c, f) for c in data_gen.CATEGORIES for f in data_gen.FAMILIES[c] if f != "classic"]
+FAMILY_SEEDS = range(20)
+#: smallest share of the surface area of any present part (classic: chair 8 %, mug handle 2.1 %;
+#: measured over 300 seeds per family: chair parts >= 6.3 %, mug handles >= 2.0 % (top tabs))
+MIN_SHARE = {"chair": 0.05, "mug": 0.015}
+
+
+def test_families_table():
+    assert set(data_gen.FAMILIES) == set(data_gen.CATEGORIES)
+    assert data_gen.FAMILIES["chair"] == ("classic", "spindle_back", "round_seat", "stool", "panel_legs",
+                                          "resting_arms", "cantilever")
+    assert data_gen.FAMILIES["mug"] == ("classic", "rimmed", "conical", "bowl", "slanted_handle",
+                                        "top_handle", "flat_handle")
+
+
+def test_classic_family_is_the_original_generator():
+    # style, params and face counts of seeds 0-39 as generated before families existed
+    import hashlib
+    import json
+    for category, expected in [("chair", "d195f6d1fb18b14a"), ("mug", "57a11ded96398ce8")]:
+        h = hashlib.sha256()
+        for s in range(40):
+            shape = data_gen.generate(category, s)
+            assert shape.family == "classic" and "family" not in shape.style
+            record = [shape.style, shape.params, len(shape.mesh.faces)]
+            h.update(json.dumps(record, sort_keys=True).encode())
+        assert h.hexdigest()[:16] == expected, category
+    for category in data_gen.CATEGORIES:
+        a, b = data_gen.generate(category, 5), data_gen.generate(category, 5, family="classic")
+        assert a.mesh.vertices.tobytes() == b.mesh.vertices.tobytes()
+        assert a.mesh.faces.tobytes() == b.mesh.faces.tobytes()
+        assert a.face_labels.tobytes() == b.face_labels.tobytes()
+        assert a.style == b.style and a.params == b.params
+
+
+@pytest.mark.parametrize("category,family", NEW_FAMILIES)
+def test_family_shapes_are_valid_labelled_solids(category, family):
+    styles = []
+    for seed in FAMILY_SEEDS:
+        shape = data_gen.generate(category, seed, family=family)
+        assert shape.family == family and shape.seed == seed
+        _check_solid(shape, category)
+        mesh, labels = shape.mesh, shape.face_labels
+        present = set(shape.present_parts)
+        area = mesh.area_faces
+        for name in present:
+            share = area[labels == shape.part_names.index(name)].sum() / area.sum()
+            assert share > MIN_SHARE[category], (seed, name, share)
+        y = mesh.vertices[:, 1]
+        if category == "chair":
+            assert {"seat", "leg"} <= present <= {"back", "seat", "leg", "arm"}
+            if family != "stool":
+                assert "back" in present
+            legs = mesh.faces[labels == 2].ravel()
+            assert mesh.vertices[legs, 1].min() == pytest.approx(y.min(), abs=1e-12)
+            if "back" in present:
+                back = mesh.faces[labels == 0].ravel()
+                assert mesh.vertices[back, 1].max() == pytest.approx(y.max(), abs=1e-12)
+                assert _label_mean(shape, "back", 2) < _label_mean(shape, "seat", 2)  # faces +z
+        else:
+            assert present == {"body", "handle"}
+            body = mesh.faces[labels == 0].ravel()
+            assert mesh.vertices[body, 1].min() == pytest.approx(y.min(), abs=1e-12)
+            assert _label_mean(shape, "handle", 0) > _label_mean(shape, "body", 0)  # handle on +x
+            assert abs(_label_mean(shape, "handle", 2)) < 0.02  # in the x-y plane
+        styles.append(shape.style)
+    # the family's styles vary: every style key takes two values or more in 20 seeds
+    for key in styles[0]:
+        assert len({s[key] for s in styles}) >= 2, key
+
+
+def test_family_special_features():
+    stool = [data_gen.generate("chair", s, family="stool") for s in range(8)]
+    assert {"back" in s.present_parts for s in stool} == {True, False}  # with and without a low back
+    assert all("arm" not in s.present_parts for s in stool)
+    # a top handle touches the body once: the handle's faces form one open patch
+    for seed in range(4):
+        mug = data_gen.generate("mug", seed, family="top_handle")
+        handle = mug.part_mesh("handle")
+        assert len(trimesh.graph.connected_components(handle.face_adjacency,
+                                                      nodes=np.arange(len(handle.faces)))) == 1
+        assert len(handle.outline().entities) == 1, mug.style  # one boundary loop: one joint
+        loop = data_gen.generate("mug", seed, family="slanted_handle").part_mesh("handle")
+        assert len(loop.outline().entities) == 2  # two joints
+    bowl = data_gen.generate("mug", 0, family="bowl")
+    extent = bowl.mesh.extents
+    assert extent[2] > extent[1]  # wider than tall
+
+
+@pytest.mark.parametrize("category,family", NEW_FAMILIES[::3])
+def test_same_seed_same_family_shape(category, family):
+    a, b = data_gen.generate(category, 11, family), data_gen.generate(category, 11, family=family)
+    assert a.mesh.vertices.tobytes() == b.mesh.vertices.tobytes()
+    assert a.mesh.faces.tobytes() == b.mesh.faces.tobytes()
+    assert a.face_labels.tobytes() == b.face_labels.tobytes()
+    assert a.style == b.style and a.params == b.params
+    assert all(isinstance(v, float) for v in a.params.values())
+    assert data_gen.generate(category, 12, family=family).params != a.params
+    assert data_gen.generate(category, 11).params != a.params
+
+
+def test_family_streams_are_separate():
+    from data_gen.generate import family_rng
+    draws = {f: family_rng("chair", f, 3).random(4).tobytes() for f in data_gen.FAMILIES["chair"]}
+    assert len(set(draws.values())) == len(draws)
+    assert draws["classic"] == np.random.default_rng(3).random(4).tobytes()
+    assert family_rng("mug", "bowl", 3).random() != family_rng("mug", "bowl", 4).random()
+
+
+@pytest.mark.parametrize("family", ["wooden", "Classic", "", None, 3, "bowl"])
+def test_unknown_family_raises(family):
+    with pytest.raises(ValueError, match="family") as err:
+        data_gen.generate("chair", 0, family=family)
+    assert "spindle_back" in str(err.value) and "cantilever" in str(err.value)  # names the valid ones
