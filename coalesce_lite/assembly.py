@@ -22,7 +22,8 @@
    training shapes (:data:`TTO_DEFAULTS`): the paper's made the results worse;
 6. **optimised joint**: extraction with the optimised network;
 7. **stitch** the part meshes and the joint into one mesh
-   (:func:`coalesce_lite.stitching.stitch`).
+   (:func:`coalesce_lite.stitching.stitch`: seams, caps, then the exact union of
+   closed pieces that overlap, and a count of the self-intersections left).
 
 Everything a notebook shows is kept in :class:`Assembly`: the stages, the
 per-part transforms (alignment and TTO composed), the wall time of every
@@ -74,8 +75,8 @@ from ._checks import check_network, check_positive_int, check_seed
 from .erosion import boundary_loops
 from .surface import boundary_distance
 
-__all__ = ["Assembly", "assemble", "part_points", "part_clouds", "parts_from", "loop_gaps", "N_POINTS",
-           "N_LOCAL", "MAX_COORDINATE", "TTO_DEFAULTS"]
+__all__ = ["Assembly", "assemble", "part_points", "part_clouds", "parts_from", "loop_gaps", "loop_distances",
+           "N_POINTS", "N_LOCAL", "MAX_COORDINATE", "TTO_DEFAULTS"]
 
 #: Points per part fed to the networks, and the local-branch prefix (nearest the joint).
 N_POINTS = 2048
@@ -95,7 +96,10 @@ class Assembly:
     mesh : trimesh.Trimesh
         The final mesh: the placed parts, the stitched joint and the seam rings
         (or the parts and the unstitched joint when stitching fell back); loops that
-        no seam closes are capped (``stitch.caps``, one warning each).
+        no seam closes are capped (``stitch.caps``, one warning each), and closed pieces
+        that overlap are united into one solid (``stitch.stats["pieces_before_union"]``
+        counts the pieces before; see :class:`~coalesce_lite.stitching.StitchResult`
+        on what that means for *joined*).
     joint_mesh : trimesh.Trimesh
         The joint as it went into ``mesh`` (cut and blended when stitched; may be empty).
     transforms : dict of str to dict
@@ -370,11 +374,36 @@ def loop_gaps(parts, joint_mesh) -> dict:
     >>> {k: round(v, 6) for k, v in loop_gaps({"body": open_box}, box).items()}
     {'body': 0.0}
     """
-    return {name: float(np.mean(d)) for name, d in _loop_distances(parts, joint_mesh).items()}
+    return {name: float(np.mean(d)) for name, d in loop_distances(parts, joint_mesh).items()}
 
 
-def _loop_distances(parts, joint_mesh) -> dict:
-    """Per part with an open boundary: the (K,) distances of its loop vertices to the joint."""
+def loop_distances(parts, joint_mesh) -> dict:
+    """Per part, the distance of every boundary-loop vertex to the joint's surface (its triangles).
+
+    Exact point-to-triangle distances (``trimesh.proximity.closest_point``), not distances to
+    the joint's vertices: a loop vertex over the middle of a large joint triangle is at the
+    distance to that triangle.
+
+    Parameters
+    ----------
+    parts : dict of str to trimesh.Trimesh
+        Placed eroded parts (open along their cuts).
+    joint_mesh : trimesh.Trimesh or None
+
+    Returns
+    -------
+    dict of str to (K,) float64 array
+        Only parts with an open boundary, K their loop vertices (the loops of
+        :func:`~coalesce_lite.erosion.boundary_loops` one after the other); empty when the
+        joint is None or has no faces.
+
+    Examples
+    --------
+    >>> box = trimesh.creation.box()
+    >>> open_box = trimesh.Trimesh(box.vertices, box.faces[2:], process=False)
+    >>> {k: v.shape for k, v in loop_distances({"body": open_box}, box).items()}
+    {'body': (4,)}
+    """
     if joint_mesh is None or len(joint_mesh.faces) == 0:
         return {}
     out = {}

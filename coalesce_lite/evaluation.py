@@ -23,8 +23,9 @@ from the shape seed and the protocol seed (:func:`protocol_input`):
     (in the category's part order) from held-out shape ``seed + 5 i``
     (:func:`mixed_sources`), each where it was in its own object. There is no
     ground truth, so the Chamfer and light field distances are NaN; what
-    remains is the watertight and manifold fractions, the pieces, the joint
-    gap, and pictures (``coalesce-lite evaluate`` renders the stitched results).
+    remains is the watertight and manifold fractions, the connection measures
+    (pieces, joined, loop reach), the joint gap, and pictures (``coalesce-lite
+    evaluate`` renders the stitched results).
 
 The methods evaluated on each input (:data:`METHODS`):
 
@@ -62,10 +63,38 @@ The metrics per (shape, method) are in :data:`COLUMNS`: Chamfer distance x 10^3
 whose sampling floor is 4x lower than at the metric's default 4096), light field
 distance (each mesh rendered once, :mod:`coalesce_lite.lightfield`), watertight
 (``mesh.is_watertight``), manifold (:func:`coalesce_lite.stitching.is_manifold`),
-pieces (``mesh.body_count``, connected components: a capped part that the joint
-does not reach is a piece of its own, watertight or not) and the joint boundary
-gap: the mean distance from the boundary-loop vertices
-of the placed parts to the joint mesh of that stage (NaN where no joint).
+the connection measures (watertight is not joined: a part that no seam reaches is
+capped and stays a closed piece of its own, see :func:`connection`) and the joint
+boundary gap: the mean distance from the boundary-loop vertices of the placed parts
+to the joint mesh of that stage (NaN where no joint). The connection measures:
+
+``pieces``
+    Connected pieces of the mesh (:func:`coalesce_lite.metrics.piece_count`: faces
+    joined over shared edges, vertices at identical positions welded, a point
+    contact is no join), for every method. On the stitched meshes it equals
+    ``mesh.body_count`` and ``len(Assembly.pieces())`` (the seams share vertex
+    indices; equal on all 20 stitched meshes of the ten ``gt`` chairs). Before the
+    connection measures this column was ``mesh.body_count``, which does not weld: the
+    ``naive`` meshes (the un-eroded parts, whose meshes meet along the part
+    boundaries with a copy of every vertex each) counted one body per part component
+    (6-8 on those chairs) and are one piece welded, like the ground truth.
+``joined``
+    Only for the stitched methods (``stitched``, ``stitched_no_tto``; NaN for every
+    other method, the baselines included: they have no seams, their ``pieces`` says
+    whether they are one piece): the stitched mesh is one piece and every present part
+    has at least one loop closed onto the joint by a seam ring
+    (:func:`coalesce_lite.metrics.is_joined`). False when stitching fell back or there
+    was no joint.
+``reach``, ``reach_<label>``
+    Loop reach of the raw joint (the network's joint before TTO, ``stages["raw_joint"]``,
+    with the parts as placed before TTO, ``stages["aligned"]``): per part label the
+    share of the part's boundary-loop vertices within :data:`REACH_THRESHOLD` (0.01) of
+    the joint's surface (:func:`coalesce_lite.metrics.loop_reach`); ``reach`` is the
+    mean over the shape's parts. One column per part label of every category
+    (:data:`REACH_COLUMNS`; NaN for a label of the other category and for an absent
+    part); only the rows with a raw joint have them: ``before_opt``, ``after_opt`` and
+    ``stitched`` (one assembly, the same values) and ``stitched_no_tto`` (its own
+    assembly); an empty raw joint reaches nothing (0.0).
 
 >>> result = evaluate_protocol("mug", "gt", count=1, tto_rounds=2, resolution=64,
 ...                            progress=False)                          # doctest: +SKIP
@@ -84,13 +113,16 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
+from data_gen.generate import PART_NAMES
 
 from ._checks import check_positive_int, check_seed
 
 __all__ = ["PROTOCOLS", "METHODS", "BASELINES", "COLUMNS", "ProtocolInput", "EvaluationResult",
            "held_out_seeds", "mixed_sources", "protocol_input", "sine_warp", "placed_originals",
            "evaluate_protocol", "write_results", "render_stitched", "read_rows",
-           "joint_gap", "command_line"]
+           "joint_gap", "connection", "raw_joint_reach", "command_line", "results_stem", "connection_table",
+           "REACH_COLUMNS",
+           "REACH_THRESHOLD"]
 
 PROTOCOLS = ("gt", "sine", "jitter", "mixed")
 #: The built-in methods, in table order.
@@ -98,12 +130,22 @@ METHODS = ("before_opt", "after_opt", "stitched", "stitched_no_tto", "eroded", "
 #: The trained baselines that ``coalesce-lite evaluate`` adds
 #: (:func:`coalesce_lite.baselines.baseline_methods`).
 BASELINES = ("whole_shape", "whole_shape_latent", "uneroded_joint")
+#: Loop reach of the raw joint within this distance (unit-diagonal shape units).
+REACH_THRESHOLD = 0.01
+#: The part labels with a reach column, every category's in its part order (chair, then mug).
+REACH_LABELS = tuple(dict.fromkeys(name for names in PART_NAMES.values() for name in names))
+#: ``reach_<label>`` per part label: ``reach_back``, ``reach_seat``, ..., ``reach_handle``.
+REACH_COLUMNS = tuple(f"reach_{name}" for name in REACH_LABELS)
 #: The columns of a row (and of the CSV), in order.
 COLUMNS = ("category", "protocol", "shape_seed", "method", "chamfer_x1e3", "lfd", "watertight",
-           "manifold", "pieces", "joint_gap", "seconds_method", "seconds_chamfer", "seconds_lfd")
+           "manifold", "pieces", "joined", "reach", *REACH_COLUMNS, "joint_gap", "seconds_method",
+           "seconds_chamfer", "seconds_lfd")
+#: The columns of CSVs written before the connection measures (``read_rows`` still reads them).
+LEGACY_COLUMNS = ("category", "protocol", "shape_seed", "method", "chamfer_x1e3", "lfd", "watertight",
+                  "manifold", "pieces", "joint_gap", "seconds_method", "seconds_chamfer", "seconds_lfd")
 #: The columns averaged over shapes (booleans give the fraction that pass).
-MEAN_COLUMNS = ("chamfer_x1e3", "lfd", "watertight", "manifold", "pieces", "joint_gap",
-                "seconds_method", "seconds_chamfer", "seconds_lfd")
+MEAN_COLUMNS = ("chamfer_x1e3", "lfd", "watertight", "manifold", "pieces", "joined", "reach",
+                *REACH_COLUMNS, "joint_gap", "seconds_method", "seconds_chamfer", "seconds_lfd")
 N_CHAMFER = 16384        # surface samples per mesh for the Chamfer distance
 SINE_AMPLITUDE = 0.02
 SINE_FREQUENCY = 4 * math.pi
@@ -163,7 +205,8 @@ class EvaluationResult:
         Method names in table order (built-in ones, then the extra ones).
     rows : list of dict
         One per (shape, method), keys :data:`COLUMNS`. Floats (NaN where a value does not
-        apply), booleans for ``watertight`` and ``manifold``.
+        apply), booleans for ``watertight`` and ``manifold``, an int for ``pieces``, a boolean
+        or NaN (not a stitched method) for ``joined``.
     means : dict of str to dict
         Per method, the mean of each of :data:`MEAN_COLUMNS` over the shapes (NaN values
         left out; the booleans' mean is the fraction that pass).
@@ -173,6 +216,8 @@ class EvaluationResult:
         The assembly's warnings per shape seed.
     stitched : dict of int to trimesh.Trimesh
         The method's stitched mesh per shape seed (for pictures).
+    family : str
+        The design family of the test shapes.
     """
 
     category: str
@@ -185,11 +230,12 @@ class EvaluationResult:
     settings: dict
     warnings: dict = field(default_factory=dict)
     stitched: dict = field(default_factory=dict)
+    family: str = "classic"
 
     @property
     def command(self) -> str:
         """The command line that produces this result (see :func:`command_line`)."""
-        line = command_line(self.category, self.protocol, self.count, self.seed)
+        line = command_line(self.category, self.protocol, self.count, self.seed, self.family)
         return line if any(m in self.methods for m in BASELINES) else line + " --no-baselines"
 
 
@@ -313,11 +359,12 @@ def _moved(mesh: trimesh.Trimesh, scale: float, translation) -> trimesh.Trimesh:
                            np.asarray(mesh.faces).copy(), process=False)
 
 
-def mixed_sources(category: str, shape_seed: int) -> dict:
+def mixed_sources(category: str, shape_seed: int, family: str = "classic") -> dict:
     """The source shape of every part under the ``mixed`` protocol: part ``i`` from ``shape_seed + 5 i``.
 
     Steps of 5 keep a held-out seed held out (``seed % 5 == 4``). A part its source
-    lacks (a chair without arms) is left out.
+    lacks (a chair without arms) is left out. The sources are shapes of ``family``
+    (``data_gen.FAMILIES``).
 
     >>> mixed_sources("mug", 4)
     {'body': 4, 'handle': 9}
@@ -327,11 +374,11 @@ def mixed_sources(category: str, shape_seed: int) -> dict:
     names = data_gen.PART_NAMES[_check_category(category)]
     sources = {name: check_seed(shape_seed) + 5 * i for i, name in enumerate(names)}
     return {name: s for name, s in sources.items()
-            if name in data_gen.generate(category, s).present_parts}
+            if name in data_gen.generate(category, s, family=family).present_parts}
 
 
 def protocol_input(category: str, shape_seed: int, protocol: str, seed: int = 0, *,
-                   shape=None) -> ProtocolInput:
+                   shape=None, family: str = "classic") -> ProtocolInput:
     """Turn one shape into a protocol's input, deterministically from (shape seed, protocol seed).
 
     Parameters
@@ -347,6 +394,9 @@ def protocol_input(category: str, shape_seed: int, protocol: str, seed: int = 0,
     shape : data_gen.LabeledShape, optional
         The generated shape, when the caller has it already (under ``mixed``: the source of
         the first part).
+    family : str, default "classic"
+        The design family of the shapes (``data_gen.FAMILIES[category]``): the test shapes of
+        a family that training left out measure designs the networks never saw.
 
     Returns
     -------
@@ -363,12 +413,12 @@ def protocol_input(category: str, shape_seed: int, protocol: str, seed: int = 0,
     protocol = _check_protocol(protocol)
     shape_seed, seed = check_seed(shape_seed), check_seed(seed)
     if shape is None:
-        shape = data_gen.generate(category, shape_seed)
+        shape = data_gen.generate(category, shape_seed, family=family)
     if protocol == "mixed":
-        sources = mixed_sources(category, shape_seed)
+        sources = mixed_sources(category, shape_seed, family)
         eroded, originals = {}, {}
         for name, s in sources.items():
-            source = shape if s == shape_seed else data_gen.generate(category, s)
+            source = shape if s == shape_seed else data_gen.generate(category, s, family=family)
             eroded[name] = erode(source.mesh, source.face_labels, source.part_names)[name]
             originals[name] = source.part_mesh(name)
         return ProtocolInput(shape=shape, protocol=protocol, parts=eroded, originals=originals,
@@ -419,10 +469,96 @@ def joint_gap(parts, joint_mesh) -> float:
     >>> round(joint_gap({"body": open_box}, box), 6)
     0.0
     """
-    from .assembly import _loop_distances
+    from .assembly import loop_distances
 
-    distances = list(_loop_distances(parts, joint_mesh).values())
+    distances = list(loop_distances(parts, joint_mesh).values())
     return float(np.mean(np.concatenate(distances))) if distances else math.nan
+
+
+def raw_joint_reach(result, category: str, threshold: float = REACH_THRESHOLD) -> dict:
+    """Loop reach of an assembly's raw joint: ``{"reach_<label>": share}`` for every label of :data:`REACH_COLUMNS`.
+
+    :func:`coalesce_lite.metrics.loop_reach` of ``result.stages["raw_joint"]`` (the network's
+    joint before test-time optimisation) and the parts as placed then
+    (``result.stages["aligned"]``), at ``threshold``; plus ``"reach"``, the mean over the
+    present parts with an open boundary (NaN when none).
+
+    Parameters
+    ----------
+    result : coalesce_lite.assembly.Assembly
+    category : {"chair", "mug"}
+    threshold : float >= 0, default 0.01
+
+    Returns
+    -------
+    dict of str to float
+        ``"reach"`` and every column of :data:`REACH_COLUMNS`: NaN for the labels of other
+        categories and for absent parts; 0.0 for every part with a loop when the raw joint
+        is empty.
+    """
+    from .erosion import boundary_loops
+    from .metrics import loop_reach
+
+    names = PART_NAMES[_check_category(category)]
+    aligned, raw = result.stages["aligned"], result.stages["raw_joint"]
+    if len(raw.faces):
+        reach = loop_reach(aligned, raw, threshold, names=names)
+    else:                                   # no joint: it reaches no loop (parts without loops stay NaN)
+        reach = {name: 0.0 if name in aligned and boundary_loops(aligned[name]) else math.nan
+                 for name in names}
+    out = {f"reach_{name}": reach.get(name, math.nan) for name in REACH_LABELS}
+    values = [v for v in reach.values() if math.isfinite(v)]
+    out["reach"] = float(np.mean(values)) if values else math.nan
+    return out
+
+
+def connection(result, category: str, threshold: float = REACH_THRESHOLD) -> dict:
+    """The connection measures of one assembly's stitched mesh: pieces, joined, loop reach.
+
+    Parameters
+    ----------
+    result : coalesce_lite.assembly.Assembly
+    category : {"chair", "mug"}
+    threshold : float >= 0, default 0.01
+        Of the loop reach.
+
+    Returns
+    -------
+    dict
+        ``"pieces"``: int, :func:`coalesce_lite.metrics.piece_count` of ``result.mesh``;
+        ``"joined"``: bool, :func:`coalesce_lite.metrics.is_joined` of ``result.mesh`` with
+        the seams the stitching recorded (``result.stitch.seams``; False without a stitch);
+        ``"seams"``: per present part the number of its loops closed by a seam ring;
+        ``"reach"`` and the ``reach_<label>`` columns of :func:`raw_joint_reach`.
+
+    >>> connection(assemble(parts, "mug"), "mug")["joined"]              # doctest: +SKIP
+    True
+    """
+    from .metrics import piece_count
+
+    return {"pieces": piece_count(result.mesh), "joined": _joined(result), "seams": _seams(result),
+            **raw_joint_reach(result, category, threshold)}
+
+
+def _seams(result) -> dict:
+    """Per present part of an assembly, how many of its loops a seam ring closes."""
+    seams = result.stitch.seams if result.stitch is not None else {}
+    return {name: len(seams.get(name, ())) for name in result.parts}
+
+
+def _joined(result) -> bool:
+    """Joined by seams: one piece before overlapping pieces were united, and every part sewn.
+
+    :func:`coalesce_lite.metrics.is_joined` of the stitched mesh, with the piece count that
+    seams and caps alone make (``stats["pieces_before_union"]``): a boolean union of
+    overlapping pieces makes one solid, but not one joined by seams. False without a stitch.
+    """
+    from .metrics import is_joined
+
+    if result.stitch is None:
+        return False
+    before = result.stitch.stats.get("pieces_before_union", 1)
+    return before == 1 and is_joined(result.mesh, _seams(result), result.parts)
 
 
 def placed_originals(inp: ProtocolInput, result) -> dict:
@@ -450,9 +586,13 @@ def _outputs(inp: ProtocolInput, result, naive) -> dict:
             "naive": (_concatenate(naive), math.nan)}
 
 
-def _row(inp, method, mesh, gap, truth_lfd, seconds_method, n_chamfer) -> dict:
+#: A row's connection values where they do not apply (not a stitched method, no raw joint).
+_NO_CONNECTION = {"joined": math.nan, "reach": math.nan, **{c: math.nan for c in REACH_COLUMNS}}
+
+
+def _row(inp, method, mesh, gap, truth_lfd, seconds_method, n_chamfer, conn=None) -> dict:
     from .lightfield import light_field_descriptor, light_field_distance
-    from .metrics import chamfer_distance
+    from .metrics import chamfer_distance, piece_count
     from .stitching import is_manifold
 
     cd = lfd = t_cd = t_lfd = math.nan
@@ -466,7 +606,8 @@ def _row(inp, method, mesh, gap, truth_lfd, seconds_method, n_chamfer) -> dict:
     return {"category": inp.category, "protocol": inp.protocol, "shape_seed": int(inp.shape.seed),
             "method": method, "chamfer_x1e3": float(cd), "lfd": float(lfd),
             "watertight": bool(mesh.is_watertight), "manifold": bool(is_manifold(mesh)),
-            "pieces": int(mesh.body_count),
+            "pieces": piece_count(mesh),
+            **{k: (conn or {}).get(k, v) for k, v in _NO_CONNECTION.items()},
             "joint_gap": float(gap), "seconds_method": float(seconds_method),
             "seconds_chamfer": t_cd, "seconds_lfd": t_lfd}
 
@@ -485,7 +626,7 @@ def _means(rows: list, methods: list) -> dict:
 
 def evaluate_protocol(category, protocol, *, count: int = 10, seed: int = 0, model=None,
                       progress: bool = True, methods=None, tto_rounds: int = 25, resolution: int = 128,
-                      n_chamfer: int = N_CHAMFER) -> EvaluationResult:
+                      n_chamfer: int = N_CHAMFER, family: str = "classic") -> EvaluationResult:
     """Evaluate the method's stages and the baselines on the first ``count`` held-out shapes.
 
     Parameters
@@ -507,6 +648,8 @@ def evaluate_protocol(category, protocol, *, count: int = 10, seed: int = 0, mod
         Passed to :func:`coalesce_lite.assembly.assemble` (its defaults: 25, 128).
     n_chamfer : int, default 16384
         Surface samples per mesh for the Chamfer distance.
+    family : str, default "classic"
+        The design family of the test shapes (``data_gen.FAMILIES[category]``).
 
     Returns
     -------
@@ -516,7 +659,7 @@ def evaluate_protocol(category, protocol, *, count: int = 10, seed: int = 0, mod
     Raises
     ------
     ValueError
-        Unknown category or protocol, ``count < 1``, a bad seed, a bad ``methods``;
+        Unknown category, protocol or family, ``count < 1``, a bad seed, a bad ``methods``;
         ``assemble`` raises for a bad model or settings.
     """
     import data_gen
@@ -532,13 +675,15 @@ def evaluate_protocol(category, protocol, *, count: int = 10, seed: int = 0, mod
     seed = check_seed(seed)
     extra = _check_methods(methods)
     n_chamfer = check_positive_int(n_chamfer, "n_chamfer")
+    if family not in data_gen.FAMILIES[category]:
+        raise ValueError(f"unknown {category} family {family!r}: expected one of {data_gen.FAMILIES[category]}")
     if model is None:
         model = (load_pretrained("alignment", category)[0], load_pretrained("joints", category)[0])
     names = list(METHODS) + list(extra)
     rows, warnings, stitched = [], {}, {}
     for shape_seed in tqdm(held_out_seeds(count), desc=f"{category}/{protocol}", disable=not progress):
-        shape = data_gen.generate(category, shape_seed)
-        inp = protocol_input(category, shape_seed, protocol, seed, shape=shape)
+        shape = data_gen.generate(category, shape_seed, family=family)
+        inp = protocol_input(category, shape_seed, protocol, seed, shape=shape, family=family)
         t = time.perf_counter()
         result = assemble(inp.parts, category, model=model, align=protocol in ALIGNED,
                           tto_rounds=tto_rounds, resolution=resolution, seed=seed)
@@ -552,6 +697,10 @@ def evaluate_protocol(category, protocol, *, count: int = 10, seed: int = 0, mod
                          tto_rounds=0, resolution=resolution, seed=seed)
         outputs["stitched_no_tto"] = (plain.mesh, joint_gap(plain.parts, plain.joint_mesh),
                                       time.perf_counter() - t)
+        # connection: the reach of each assembly's raw joint; joined for the stitched meshes only
+        reach = raw_joint_reach(result, category)
+        conn = {"before_opt": reach, "after_opt": reach, "stitched": {**reach, "joined": _joined(result)},
+                "stitched_no_tto": {**raw_joint_reach(plain, category), "joined": _joined(plain)}}
         for name, fn in extra.items():
             t = time.perf_counter()
             mesh = fn(dict(result.stages["aligned"]), dict(originals), inp)
@@ -563,24 +712,35 @@ def evaluate_protocol(category, protocol, *, count: int = 10, seed: int = 0, mod
         stitched[shape_seed] = result.mesh
         for name in names:
             mesh, gap, seconds = outputs[name]
-            rows.append(_row(inp, name, mesh, gap, truth_lfd, seconds, n_chamfer))
+            rows.append(_row(inp, name, mesh, gap, truth_lfd, seconds, n_chamfer, conn.get(name)))
     return EvaluationResult(category=category, protocol=protocol, count=count, seed=seed, methods=names,
                             rows=rows, means=_means(rows, names),
                             settings={"tto_rounds": tto_rounds, "resolution": resolution,
                                       "n_chamfer": n_chamfer},
-                            warnings=warnings, stitched=stitched)
+                            warnings=warnings, stitched=stitched, family=family)
 
 
 # ----------------------------------------------------------------------------- files
 
-def command_line(category: str, protocol: str, count: int, seed: int = 0) -> str:
-    """The ``coalesce-lite evaluate`` command of an evaluation (``--seed`` only when not 0).
+def command_line(category: str, protocol: str, count: int, seed: int = 0, family: str = "classic") -> str:
+    """The ``coalesce-lite evaluate`` command of an evaluation (``--seed``, ``--family`` only when not the default).
 
     >>> command_line("mug", "gt", 5)
     'coalesce-lite evaluate --category mug --protocol gt --count 5'
+    >>> command_line("chair", "mixed", 10, family="stool")
+    'coalesce-lite evaluate --category chair --protocol mixed --count 10 --family stool'
     """
     line = f"coalesce-lite evaluate --category {category} --protocol {protocol} --count {count}"
-    return line + (f" --seed {seed}" if seed else "")
+    return line + (f" --seed {seed}" if seed else "") + (f" --family {family}" if family != "classic" else "")
+
+
+def results_stem(category: str, protocol: str, family: str = "classic") -> str:
+    """The file name stem of an evaluation's results: ``chair_gt``, or ``chair-stool_gt`` for a family.
+
+    >>> results_stem("chair", "gt"), results_stem("mug", "jitter", "bowl")
+    ('chair_gt', 'mug-bowl_jitter')
+    """
+    return f"{category}_{protocol}" if family == "classic" else f"{category}-{family}_{protocol}"
 
 
 def _format(value) -> str:
@@ -597,29 +757,64 @@ def _markdown(result: EvaluationResult) -> str:
         lines += ["Settings not reachable from that command: "
                   + ", ".join(f"{k}={v}" for k, v in result.settings.items()), ""]
     seeds = ", ".join(str(s) for s in held_out_seeds(result.count))
-    lines += [f"{result.category}, protocol `{result.protocol}`, {result.count} held-out shapes (seeds "
+    family = "" if result.family == "classic" else f" of the family `{result.family}`"
+    lines += [f"{result.category}, protocol `{result.protocol}`, {result.count} held-out shapes{family} (seeds "
               f"{seeds}), protocol seed {result.seed}. Means over the shapes; watertight and manifold "
               "are the fractions that pass; LFD is on this library's scale, not the paper's; seconds "
-              "are per shape (the method's: one assembly, shared by its three stages).", ""]
+              "are per shape (the method's: one assembly, shared by its three stages).", "",
+              "Watertight is not joined. *pieces*: connected pieces of the mesh (faces sharing an edge, "
+              "coincident vertices welded; a capped part the joint does not reach is a closed piece of its "
+              "own). *joined*: the fraction of shapes whose stitched mesh is one piece with every part sewn "
+              "to the joint by at least one seam (not by caps alone); stitched methods only. *reach*: the "
+              f"share of a part's cut (boundary-loop vertices) within {REACH_THRESHOLD:g} of the raw joint's "
+              "surface (the network's joint before TTO; mean over the parts, then the shapes); rows with a "
+              "raw joint only, per part label below.", ""]
     if result.protocol == "mixed":
         lines += [f"Parts from different objects: part i from held-out shape seed + 5 i "
-                  f"({', '.join(f'{k} {v}' for k, v in mixed_sources(result.category, 4).items())} for "
+                  f"({', '.join(f'{k} {v}' for k, v in mixed_sources(result.category, 4, result.family).items())} for "
                   "the first). No ground truth: the Chamfer and light field distances do not apply.", ""]
-    lines += ["| method | CD x10^3 | LFD | watertight | manifold | pieces | joint gap | s method | s CD | s LFD |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+    lines += ["| method | CD x10^3 | LFD | watertight | manifold | pieces | joined | reach | joint gap "
+              "| s method | s CD | s LFD |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     formats = [("chamfer_x1e3", ".3f"), ("lfd", ".2f"), ("watertight", ".2f"), ("manifold", ".2f"),
-               ("pieces", ".1f"),
+               ("pieces", ".1f"), ("joined", ".2f"), ("reach", ".2f"),
                ("joint_gap", ".4f"), ("seconds_method", ".2f"), ("seconds_chamfer", ".3f"),
                ("seconds_lfd", ".2f")]
     for method in result.methods:
         m = result.means[method]
         cells = ["-" if math.isnan(m[key]) else format(m[key], fmt) for key, fmt in formats]
         lines.append(f"| {method} | " + " | ".join(cells) + " |")
+    lines += ["", *_reach_table(result)]
     return "\n".join(lines) + "\n"
 
 
+#: The rows of the reach table: (row title, the method whose rows hold that assembly's reach).
+_REACH_ROWS = (("before_opt, after_opt, stitched", "stitched"), ("stitched_no_tto", "stitched_no_tto"))
+
+
+def _reach_table(result: EvaluationResult) -> list:
+    """Markdown lines: the raw joint's loop reach per part label of the category (mean, shapes with the part)."""
+    labels = PART_NAMES[result.category]
+    lines = [f"Loop reach of the raw joint per part label: the share of the part's boundary-loop vertices "
+             f"within {REACH_THRESHOLD:g} of the joint's surface before TTO, mean over the n shapes that have "
+             "the part; the three stages share one assembly.", ""]
+    counts = {}
+    for label in labels:
+        values = [r[f"reach_{label}"] for r in result.rows if r["method"] == "stitched"]
+        counts[label] = sum(math.isfinite(v) for v in values)
+    lines += ["| raw joint of | " + " | ".join(f"{label} (n={counts[label]})" for label in labels) + " |",
+              "|---|" + "---|" * len(labels)]
+    for title, method in _REACH_ROWS:
+        if method in result.means:
+            m = result.means[method]
+            cells = ["-" if math.isnan(m[f"reach_{label}"]) else format(m[f"reach_{label}"], ".2f")
+                     for label in labels]
+            lines.append(f"| {title} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def write_results(result: EvaluationResult, folder) -> tuple:
-    """Write ``<category>_<protocol>.csv`` (per-shape rows) and ``.md`` (the means), atomically.
+    """Write ``<stem>.csv`` (per-shape rows) and ``.md`` (the means), atomically (:func:`results_stem`).
 
     Parameters
     ----------
@@ -643,14 +838,14 @@ def write_results(result: EvaluationResult, folder) -> tuple:
     writer.writerow(COLUMNS)
     for row in result.rows:
         writer.writerow([_format(row[c]) for c in COLUMNS])
-    stem = f"{result.category}_{result.protocol}"
+    stem = results_stem(result.category, result.protocol, result.family)
     csv_path = atomic_write(folder / f"{stem}.csv", lambda f: f.write(text.getvalue().encode()))
     md_path = atomic_write(folder / f"{stem}.md", lambda f: f.write(_markdown(result).encode()))
     return csv_path, md_path
 
 
 def render_stitched(result: EvaluationResult, folder, *, ncols: int = 5) -> Path:
-    """Write ``<category>_<protocol>.png``: the method's stitched mesh of every shape, titled.
+    """Write ``<stem>.png`` (:func:`results_stem`): the method's stitched mesh of every shape, titled.
 
     Each title names the shape (under ``mixed``, the source of every part) and
     whether the mesh is watertight.
@@ -670,12 +865,12 @@ def render_stitched(result: EvaluationResult, folder, *, ncols: int = 5) -> Path
     images, titles = [], []
     for shape_seed, mesh in result.stitched.items():
         images.append(viz.render_mesh(mesh, camera=result.category, size=(320, 320)))
-        who = (" + ".join(f"{k} {v}" for k, v in mixed_sources(result.category, shape_seed).items())
+        who = (" + ".join(f"{k} {v}" for k, v in mixed_sources(result.category, shape_seed, result.family).items())
                if result.protocol == "mixed" else f"{result.category} {shape_seed}")
         titles.append(f"{who}\n{'watertight' if mesh.is_watertight else 'NOT watertight'}")
     figure = viz.show_grid(images, titles, ncols=min(ncols, len(images)))
     try:
-        return viz.save_png(figure, Path(folder) / f"{result.category}_{result.protocol}.png")
+        return viz.save_png(figure, Path(folder) / f"{results_stem(result.category, result.protocol, result.family)}.png")
     finally:
         plt.close(figure)
 
@@ -683,25 +878,67 @@ def render_stitched(result: EvaluationResult, folder, *, ncols: int = 5) -> Path
 def read_rows(path) -> list:
     """Read the rows of a CSV written by :func:`write_results` back, with their types.
 
+    A CSV written before the connection measures (columns :data:`LEGACY_COLUMNS`) is read
+    too, with ``joined`` and the reach columns NaN (its ``pieces`` is ``mesh.body_count``).
+
     Returns
     -------
     list of dict
         Keys :data:`COLUMNS`; ``shape_seed`` and ``pieces`` int, ``watertight`` and ``manifold`` bool,
-        the other numbers float, ``category``, ``protocol``, ``method`` str.
+        ``joined`` bool or NaN, the other numbers float, ``category``, ``protocol``, ``method`` str.
     """
     with open(path, newline="") as f:
         reader = csv.DictReader(f)
-        if tuple(reader.fieldnames or ()) != COLUMNS:
+        columns = tuple(reader.fieldnames or ())
+        if columns not in (COLUMNS, LEGACY_COLUMNS):
             raise ValueError(f"{path} is not an evaluation CSV: its columns are {reader.fieldnames}")
         rows = []
         for raw in reader:
-            row = dict(raw)
+            row = {col: raw.get(col, "nan") for col in COLUMNS}
             row["shape_seed"] = int(row["shape_seed"])
             row["pieces"] = int(row["pieces"])
             for col in ("watertight", "manifold"):
                 row[col] = row[col] == "true"
+            row["joined"] = {"true": True, "false": False}.get(row["joined"], math.nan)
             for col in COLUMNS[4:]:
-                if col not in ("watertight", "manifold", "pieces"):
+                if col not in ("watertight", "manifold", "pieces", "joined"):
                     row[col] = float(row[col])
             rows.append(row)
     return rows
+
+
+def connection_table(tables: dict, method: str = "stitched") -> str:
+    """A Markdown table of how well one method joins the parts, one line per (category, protocol).
+
+    Parameters
+    ----------
+    tables : dict of (str, str) to list of dict
+        ``{(category, protocol): rows}``, the rows as :func:`read_rows` returns them.
+    method : str, default "stitched"
+        The method whose rows are summarised (``"stitched"`` or ``"stitched_no_tto"``).
+
+    Returns
+    -------
+    str
+        Columns: shapes, one piece (count), joined by seams (count), mean pieces, and the raw
+        joint's mean loop reach per part label of the category (``-`` where no shape has the part).
+
+    Raises
+    ------
+    ValueError
+        No rows of ``method`` in some table.
+    """
+    lines = ["| category | protocol | shapes | one piece | joined | mean pieces | reach per part |",
+             "|---|---|---:|---:|---:|---:|---|"]
+    for (category, protocol), rows in tables.items():
+        mine = [r for r in rows if r["method"] == method]
+        if not mine:
+            raise ValueError(f"the {category}/{protocol} rows hold no {method!r} rows")
+        joined = sum(r["joined"] is True for r in mine)
+        reach = []
+        for label in PART_NAMES[category]:
+            values = [r[f"reach_{label}"] for r in mine if math.isfinite(r[f"reach_{label}"])]
+            reach.append(f"{label} {np.mean(values):.2f}" if values else f"{label} -")
+        lines.append(f"| {category} | {protocol} | {len(mine)} | {sum(r['pieces'] == 1 for r in mine)} | "
+                     f"{joined} | {np.mean([r['pieces'] for r in mine]):.1f} | {', '.join(reach)} |")
+    return "\n".join(lines) + "\n"

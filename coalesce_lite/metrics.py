@@ -24,6 +24,14 @@ Joints (:func:`evaluate_joints`)
     IoU is pooled over the points of all shapes (sum of intersections over
     sum of unions); the per-shape mean is reported too.
 
+Connection (:func:`piece_count`, :func:`is_joined`, :func:`loop_reach`)
+    Watertight is not joined: a part that no seam reaches is capped and stays a
+    closed piece of its own. :func:`piece_count` counts the pieces of a mesh,
+    :func:`is_joined` says whether a stitched mesh is one piece because seams join
+    every part to the joint, and :func:`loop_reach` measures, per part, how much of
+    its cut the network's joint reaches at all (the share of boundary-loop vertices
+    within 0.01 of the joint's surface).
+
 >>> import data_gen
 >>> from coalesce_lite.metrics import joint_volume_points, iou
 >>> s = data_gen.generate("mug", 0)
@@ -44,7 +52,8 @@ from .sampling import joint_focused_samples
 from .surface import boundary_distance, sample_surface, segmentation_boundary
 
 __all__ = ["JointVolume", "joint_volume_points", "eroded_occupancy", "iou",
-           "evaluate_joints", "evaluate_alignment", "chamfer_distance", "light_field_distance"]
+           "evaluate_joints", "evaluate_alignment", "chamfer_distance", "light_field_distance",
+           "piece_count", "is_joined", "loop_reach", "REACH_THRESHOLD"]
 
 N_SURFACE = 65536        # surface samples that decide which interior points are eroded-part material
 
@@ -413,3 +422,243 @@ def light_field_distance(mesh_a, mesh_b) -> float:
     """
     from .lightfield import light_field_distance as _lfd
     return _lfd(mesh_a, mesh_b)
+
+
+# ----------------------------------------------------------------------------- connection
+
+#: Default ``threshold`` of :func:`loop_reach`: 0.01 in units of the unit-diagonal shape
+#: (about one cell of the 128^3 joint extraction).
+REACH_THRESHOLD = 0.01
+
+
+def _check_trimesh(mesh, name: str, *, allow_empty: bool = False):
+    import trimesh
+
+    if not isinstance(mesh, trimesh.Trimesh):
+        raise ValueError(f"{name} must be a trimesh.Trimesh, got {type(mesh).__name__}")
+    if not allow_empty and (len(mesh.faces) == 0 or len(mesh.vertices) == 0):
+        raise ValueError(f"{name} is empty: it has no faces")
+    if not np.all(np.isfinite(mesh.vertices)):
+        raise ValueError(f"{name} has vertices with NaN or infinite coordinates")
+    return mesh
+
+
+def _face_pieces(vertices, faces) -> np.ndarray:
+    """(F,) component label per face: faces meet over a shared edge once identical vertex positions are welded."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    if len(faces) == 0:
+        return np.zeros(0, dtype=np.int64)
+    # weld: one index per distinct position (+ 0.0 makes -0.0 and 0.0 one position)
+    _, weld = np.unique(np.asarray(vertices, dtype=np.float64) + 0.0, axis=0, return_inverse=True)
+    f = weld.reshape(-1)[faces]
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    n = int(f.max()) + 1
+    key = np.minimum(e[:, 0], e[:, 1]) * n + np.maximum(e[:, 0], e[:, 1])
+    owner = np.tile(np.arange(len(f)), 3)
+    order = np.argsort(key, kind="stable")
+    key, owner = key[order], owner[order]
+    same = key[1:] == key[:-1]
+    graph = coo_matrix((np.ones(int(same.sum())), (owner[:-1][same], owner[1:][same])),
+                       shape=(len(f), len(f)))
+    return connected_components(graph, directed=False)[1]
+
+
+def piece_count(mesh) -> int:
+    """The connected pieces of a mesh's surface: faces joined over shared edges, coincident vertices welded.
+
+    Two faces are in one piece when a chain of faces links them in which each
+    neighbour shares an edge with the next, once vertices at identical
+    positions (bit-exact coordinates, no tolerance) are treated as one vertex.
+    So pieces of a mesh that only *index* separate copies of the same points
+    along a common edge (an unwelded crease) count as one piece, while pieces
+    that merely touch at a single point (the vertex copies that
+    :func:`coalesce_lite.stitching.cap_holes` makes where two sheets meet at
+    one point, or any other point contact) stay apart: a point contact is not a
+    join. Nearby but not coincident surfaces (a cap through a joint that runs
+    on into the part) stay apart too. Unreferenced vertices are ignored.
+
+    ``mesh.body_count`` instead counts vertex-connected groups of the mesh as
+    indexed (unwelded, unreferenced vertices counting one each); on the
+    stitched meshes of :func:`coalesce_lite.assembly.assemble` (seams share vertex
+    indices, no unreferenced or non-manifold vertices) the two agree, and so does
+    ``len(Assembly.pieces())``.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        (V, 3) vertices, (F, 3) faces; any winding, open or closed.
+
+    Returns
+    -------
+    int
+        0 for a mesh without faces.
+
+    Raises
+    ------
+    ValueError
+        ``mesh`` not a Trimesh, or with NaN or infinite vertices.
+
+    Examples
+    --------
+    >>> import trimesh
+    >>> a, b = trimesh.creation.box(), trimesh.creation.box()
+    >>> _ = b.apply_translation([2.0, 0, 0])
+    >>> piece_count(trimesh.util.concatenate([a, b]))                  # two boxes apart
+    2
+    >>> _ = b.apply_translation([-1.0, 0, 0])                          # now sharing a face plane
+    >>> piece_count(trimesh.util.concatenate([a, b]))                  # touching over edges: welded
+    1
+    """
+    mesh = _check_trimesh(mesh, "mesh", allow_empty=True)
+    labels = _face_pieces(mesh.vertices, mesh.faces)
+    return int(labels.max()) + 1 if len(labels) else 0
+
+
+def is_joined(mesh, seams, parts) -> bool:
+    """Whether a stitched mesh is one piece *joined by seams*.
+
+    Definition: a part is **joined** when at least one of its boundary loops is
+    closed onto the joint by a seam ring (``StitchResult.seams``), not by a
+    cap; the mesh is **joined** when it is one piece (:func:`piece_count` is 1)
+    and every present part is joined. A part closed by caps alone, or one
+    without any open boundary, is not joined even where its caps touch or
+    overlap other surfaces; a capped part loop of a part that is joined
+    elsewhere is allowed (what it leaves apart is caught by the piece count:
+    a leg capped off the joint is a closed piece of its own). So is a part sewn
+    only to a joint island that does not reach the other parts (a blob of joint
+    capping a chair leg): the part has its seam, the piece count says the mesh is
+    not one piece. On a stitching fallback (``seams`` empty for every part)
+    nothing is joined.
+
+    This applies to the stitched pipeline only; a mesh that was not stitched
+    (the eroded parts, the naive or whole-shape baselines) has no seams to ask
+    about: see :func:`piece_count` for those.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        The stitched mesh (``Assembly.mesh`` or ``StitchResult.mesh``).
+    seams : dict of str to (sequence of int or int)
+        Per part, the loops a seam closes (``StitchResult.seams``) or their number;
+        a part missing from it has none.
+    parts : dict of str to trimesh.Trimesh, or iterable of str
+        The present parts (their names are what counts).
+
+    Returns
+    -------
+    bool
+
+    Raises
+    ------
+    ValueError
+        ``mesh`` not a Trimesh or without faces, no parts, ``seams`` not a dict, a seam
+        count below 0, or a part in ``seams`` that is not among ``parts``.
+
+    Examples
+    --------
+    >>> import trimesh
+    >>> box = trimesh.creation.box()
+    >>> is_joined(box, {"seat": [0]}, ["seat"]), is_joined(box, {"seat": []}, ["seat"])
+    (True, False)
+    """
+    from collections.abc import Mapping
+
+    mesh = _check_trimesh(mesh, "mesh")
+    names = [str(k) for k in parts] if not isinstance(parts, str) else [parts]
+    if not names:
+        raise ValueError("parts is empty: give the names (or the dict) of the present parts")
+    if not isinstance(seams, Mapping):
+        raise ValueError(f"seams must be a dict of part name to stitched loop numbers (StitchResult.seams), "
+                         f"got {type(seams).__name__}")
+    unknown = [k for k in seams if k not in names]
+    if unknown:
+        raise ValueError(f"unknown part(s) {unknown} in seams: the present parts are {names}")
+    counts = {}
+    for name, value in seams.items():
+        count = int(value) if isinstance(value, (int, np.integer)) and not isinstance(value, bool) \
+            else len(value)
+        if count < 0:
+            raise ValueError(f"seams[{name!r}] must be a count >= 0 or a list of loop numbers, got {value!r}")
+        counts[name] = count
+    return bool(piece_count(mesh) == 1 and all(counts.get(name, 0) >= 1 for name in names))
+
+
+def loop_reach(parts, joint_mesh, threshold: float = REACH_THRESHOLD, *, names=None) -> dict:
+    """Per part, the share of its boundary-loop vertices within ``threshold`` of the joint's surface.
+
+    How much of each part's cut a joint reaches: 1.0 when every loop vertex of the
+    part lies within ``threshold`` of the joint's triangles (distance to the surface,
+    not to its vertices), 0.0 when the joint stays away from all of them. Measured on
+    the network's raw joint (``Assembly.stages["raw_joint"]`` with the parts of
+    ``stages["aligned"]``) it says which loops the joint could be stitched to at all.
+    The loops are those of :func:`coalesce_lite.erosion.boundary_loops`, all loops of
+    a part pooled (a leg part of four legs: the vertices of its four cuts).
+
+    The distances are those of :func:`coalesce_lite.assembly.loop_distances` (exact
+    point-to-triangle distances), thresholded.
+
+    Parameters
+    ----------
+    parts : dict of str to trimesh.Trimesh
+        Placed eroded parts (open along their cuts), keyed by part name.
+    joint_mesh : trimesh.Trimesh
+        The joint, with faces (an empty joint reaches nothing: callers that may have
+        one give every part 0.0 themselves).
+    threshold : float >= 0, default 0.01
+        In the parts' units (unit-diagonal shapes: 0.01 is about one cell of a 128^3
+        extraction).
+    names : sequence of str, optional
+        The category's part names (``data_gen.PART_NAMES[category]``): the result then
+        has exactly these keys, in this order, NaN for a part not in ``parts``.
+
+    Returns
+    -------
+    dict of str to float
+        Keys: ``names`` if given, else the keys of ``parts``; values in [0, 1], NaN for an
+        absent part or one without an open boundary.
+
+    Raises
+    ------
+    ValueError
+        ``parts`` not a non-empty dict of non-empty Trimeshes, ``joint_mesh`` not a
+        Trimesh or without faces, a negative or non-finite ``threshold``, a part not
+        among ``names``.
+
+    Examples
+    --------
+    >>> import trimesh
+    >>> box = trimesh.creation.box()
+    >>> open_box = trimesh.Trimesh(box.vertices, box.faces[2:], process=False)   # one square hole
+    >>> loop_reach({"body": open_box}, box)
+    {'body': 1.0}
+    >>> far = box.copy().apply_translation([0, 0, 5.0])
+    >>> loop_reach({"body": open_box}, far, names=["body", "handle"])
+    {'body': 0.0, 'handle': nan}
+    """
+    from collections.abc import Mapping
+
+    if not isinstance(parts, Mapping) or not parts:
+        raise ValueError(f"parts must be a non-empty dict of part name to trimesh.Trimesh, got {parts!r:.80}")
+    for name, part in parts.items():
+        _check_trimesh(part, f"part {name!r}")
+    joint_mesh = _check_trimesh(joint_mesh, "joint_mesh")
+    try:
+        threshold = float(threshold)
+    except (TypeError, ValueError):
+        raise ValueError(f"threshold must be a number >= 0, got {threshold!r}") from None
+    if not np.isfinite(threshold) or threshold < 0:
+        raise ValueError(f"threshold must be a finite number >= 0, got {threshold!r}")
+    keys = list(parts)
+    if names is not None:
+        keys = [str(n) for n in names]
+        unknown = [k for k in parts if k not in keys]
+        if unknown:
+            raise ValueError(f"unknown part(s) {unknown}: the part names are {keys}")
+    from .assembly import loop_distances  # assembly imports the networks: load it only here
+
+    distances = loop_distances({name: parts[name] for name in keys if name in parts}, joint_mesh)
+    return {name: float(np.mean(distances[name] <= threshold)) if name in distances else float("nan")
+            for name in keys}

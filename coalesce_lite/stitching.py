@@ -1,6 +1,6 @@
 """Poisson mesh stitching of eroded parts and a synthesised joint (the paper's supplement).
 
-Stitching has four steps:
+Stitching has four steps and three checks and repairs of the result:
 
 1. **Loop correspondence** (:func:`match_loop`, :func:`match_loops`): for each
    directed boundary loop ``S`` of each eroded part, a closed edge path ``T``
@@ -18,8 +18,17 @@ Stitching has four steps:
    to their centroid, and a vertex where two sheets meet at one point is
    split, so that the result is closed and manifold (:func:`is_manifold`).
    Every cap is one line of the warnings.  Caps are topological patches:
-   where the joint runs on into a part, the cap and the joint intersect
-   (self-intersections are not checked).
+   where the joint runs on into a part, the cap and the joint intersect.
+6. **Uniting overlapping pieces** (:func:`unite_pieces`, ``unite=True``): the
+   result can still be several closed pieces, and some overlap (a capped leg
+   whose top runs into the seat or the joint).  Every group of closed pieces
+   that overlap is replaced by its exact union (manifold3d, as
+   ``data_gen.solid`` builds the shapes); pieces apart stay apart.
+7. **Counting self-intersections** (:func:`self_intersections`): pairs of
+   non-adjacent triangles that meet, in ``stats`` and the warnings.  Uniting
+   removes those between the pieces it unites; those inside one piece (a cap
+   across a joint that runs on into its part, a blended joint through the part
+   beside its seam) stay and are counted.
 
 On the 20 + 20 held-out shapes of ``benchmarks/bench_stitching.py`` (shipped
 networks, 128^3 joints) all 40 outputs are watertight, manifold and enclose a
@@ -57,6 +66,7 @@ loop wins, ties broken by the lower mean ``D``.
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -68,7 +78,8 @@ from .erosion import boundary_loops
 
 __all__ = ["LoopMatch", "LoopMatching", "match_loop", "match_loops", "loop_cost",
            "CutJoint", "cut_joint", "blend_joint", "ring_faces", "StitchResult", "stitch",
-           "is_manifold", "cap_holes", "MAX_DISTANCE", "MIN_COVERAGE"]
+           "is_manifold", "cap_holes", "intersecting_pairs", "self_intersections", "unite_pieces",
+           "MAX_DISTANCE", "MIN_COVERAGE"]
 
 _EMPTY = np.zeros(0, dtype=np.int64)
 
@@ -944,7 +955,7 @@ def cap_holes(verts, faces, *, owners=(), part_loops=None):
     lowest-numbered free one).  Then a vertex whose faces form several fans
     (two sheets meeting at one point) gets one copy per extra fan, so that
     every vertex is manifold.  A cap is a topological patch: it may cut
-    through other faces (self-intersections are not checked).
+    through other faces (:func:`self_intersections` counts where).
 
     Parameters
     ----------
@@ -1007,7 +1018,468 @@ def cap_holes(verts, faces, *, owners=(), part_loops=None):
     return verts, faces, caps, left_over
 
 
-# ----------------------------------------------------------------------------- all four steps
+# ----------------------------------------------------------------------------- (vi) self-intersections
+
+#: Triangles per chunk of the narrow phase (bounds its temporary arrays to ~100 MB).
+_CHUNK = 50_000
+#: Faces round one vertex above which the broad phase skips their pairs among themselves at once.
+_STAR = 32
+
+
+def _weld(verts: np.ndarray) -> np.ndarray:
+    """(V,) index of each vertex's lowest-index copy at the bit-identical position."""
+    if len(verts) == 0:
+        return np.zeros(0, dtype=np.int64)
+    _, first, inverse = np.unique(verts, axis=0, return_index=True, return_inverse=True)
+    return first[inverse.reshape(-1)].astype(np.int64)
+
+
+def _bisect_large(tri: np.ndarray, limit: float, budget: int):
+    """Split triangles (F, 3, 3) at their longest edge's midpoint until each box half-diagonal <= ``limit`` (F,).
+
+    Returns the pieces (M, 3, 3) and the triangle each came from (M,); ``None`` when that takes
+    more than ``budget`` pieces.  The pieces of a triangle cover it exactly, so that two
+    triangles that meet have pieces whose boxes meet.
+    """
+    done, parents = [], []
+    todo, parent = tri, np.arange(len(tri))
+    count = 0
+    while len(todo):
+        radius = np.linalg.norm(todo.max(axis=1) - todo.min(axis=1), axis=1) / 2.0
+        small = radius <= limit[parent]
+        done.append(todo[small])
+        parents.append(parent[small])
+        count += int(small.sum())
+        todo, parent = todo[~small], parent[~small]
+        if count + 2 * len(todo) > budget:
+            return None
+        if not len(todo):
+            break
+        length = np.stack([np.sum((todo[:, (k + 1) % 3] - todo[:, k]) ** 2, axis=1) for k in range(3)], axis=1)
+        k = np.argmax(length, axis=1)                    # longest edge k -> k + 1
+        rows = np.arange(len(todo))[:, None]
+        t = todo[rows, (k[:, None] + np.arange(3)) % 3]     # rotated: the longest edge is 0 -> 1
+        mid = (t[:, 0] + t[:, 1]) / 2.0
+        todo = np.concatenate([np.stack([t[:, 0], mid, t[:, 2]], axis=1), np.stack([mid, t[:, 1], t[:, 2]], axis=1)])
+        parent = np.concatenate([parent, parent])
+    return np.concatenate(done), np.concatenate(parents)
+
+
+def _box_pairs(tri: np.ndarray, star=None) -> np.ndarray:
+    """(P, 2) pairs ``i < j`` of triangles (F, 3, 3) whose boxes meet, sorted: the broad phase.
+
+    ``star`` (F,) int, optional: triangles with the same value ``>= 0`` are not paired (they share
+    a vertex: the fan round a cap's centre, whose thousands of slivers all meet there, would
+    otherwise give millions of pairs); -1 for none.
+
+    Large triangles are first split into pieces (:func:`_bisect_large`), so that their boxes stay
+    tight: those of a star (the long slivers of a cap's fan) down to the median size of the other
+    triangles, the others (a part's flat sides) down to their 98th percentile; the limits are
+    doubled while that would take more than four pieces per triangle.  Two meeting boxes have
+    centres at most the sum of their half-diagonals ``r`` apart:
+    the pieces outside the stars are put into levels by ``r`` (powers of two), one KD-tree on
+    the centres per level and one per star, and every pair of trees ``(a, b)`` (but a star with
+    itself) is searched once at ``rmax_a + rmax_b``
+    (``cKDTree.sparse_distance_matrix``; ``query_pairs`` within a level), within a factor of two
+    of the distance needed.  The candidates are then tested box against box, and pieces are
+    mapped back to their triangles.  A superset of the pairs that intersect.
+    """
+    n = len(tri)
+    if n < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    group = np.full(n, -1, dtype=np.int64) if star is None else np.asarray(star, dtype=np.int64)
+    radius = np.linalg.norm(tri.max(axis=1) - tri.min(axis=1), axis=1) / 2.0
+    plain = radius[group < 0] if np.any(group < 0) else radius
+    floor = float(radius.max()) * 2.0 ** -30
+    # stars' slivers down to the median triangle, others down to the 98th percentile
+    limit = np.where(group >= 0, max(float(np.median(plain)), floor), max(float(np.quantile(plain, 0.98)), floor))
+    while True:
+        split = _bisect_large(tri, limit, 4 * n + 64)
+        if split is not None:
+            break
+        limit = limit * 2.0
+    pieces, parent = split
+    lo, hi = pieces.min(axis=1), pieces.max(axis=1)
+    centre, radius = (lo + hi) / 2.0, np.linalg.norm(hi - lo, axis=1) / 2.0
+    top = float(radius.max())
+    if top == 0.0:
+        level = np.zeros(len(pieces), dtype=np.int64)
+    else:
+        level = np.clip(np.floor(np.log2(np.maximum(radius, top * 2.0 ** -30) / top)), -30, 0).astype(np.int64)
+    piece_star = group[parent]
+    # the trees: one per level of the pieces outside every star, one per star (never searched against itself)
+    sets = [np.flatnonzero((level == k) & (piece_star < 0)) for k in np.unique(level[piece_star < 0])]
+    stars = [np.flatnonzero(piece_star == g) for g in np.unique(piece_star[piece_star >= 0])]
+    trees = [cKDTree(centre[idx]) for idx in sets + stars]
+    rmax = [float(radius[idx].max()) for idx in sets + stars]
+    sets += stars
+    slack = 1.0 + 1e-9
+    pairs = []
+    for a, idx_a in enumerate(sets):
+        if a < len(sets) - len(stars) and len(idx_a) > 1:
+            found = trees[a].query_pairs(2.0 * rmax[a] * slack, output_type="ndarray").astype(np.int64)
+            i, j = idx_a[found[:, 0]], idx_a[found[:, 1]]
+            keep = parent[i] != parent[j]
+            pairs.append(np.stack([i[keep], j[keep]], axis=1))
+        for b in range(a):
+            found = trees[a].sparse_distance_matrix(trees[b], (rmax[a] + rmax[b]) * slack, output_type="ndarray")
+            if len(found):
+                pairs.append(np.stack([idx_a[found["i"].astype(np.int64)], sets[b][found["j"].astype(np.int64)]],
+                                      axis=1))
+    pairs = np.concatenate(pairs) if pairs else np.zeros((0, 2), dtype=np.int64)
+    i, j = pairs[:, 0], pairs[:, 1]
+    for d in range(3):                          # one axis at a time, on what is left (fast on 10^6 pairs)
+        lo_d, hi_d = np.ascontiguousarray(lo[:, d]), np.ascontiguousarray(hi[:, d])
+        keep = (lo_d[i] <= hi_d[j]) & (lo_d[j] <= hi_d[i])
+        i, j = i[keep], j[keep]
+    i, j = parent[i], parent[j]
+    key = np.unique(np.minimum(i, j) * n + np.maximum(i, j))    # sorted, each triangle pair once
+    return np.stack([key // n, key % n], axis=1)
+
+
+def _triangles_intersect(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(P,) bool: triangle ``a[p]`` and triangle ``b[p]`` (each (P, 3, 3)) share a point.
+
+    Separating-axis test over the 17 axes that decide it for two triangles in space (both
+    normals, the 9 edge-edge cross products, and the 6 in-plane edge normals that decide
+    coplanar pairs): the triangles are disjoint exactly when their projections onto one of the
+    axes are strictly apart.  Touching counts as intersecting.  The two normals go first, on
+    all pairs (a triangle wholly on one side of the other's plane); the other 15 axes only on
+    the pairs that pass.  Coordinates are taken relative to ``a[p, 0]``, so that the rounding
+    error stays relative to the triangles' size.
+    """
+    origin = a[:, :1]
+    a, b = a - origin, b - origin
+    ea, eb = a[:, [1, 2, 0]] - a, b[:, [1, 2, 0]] - b                     # (P, 3, 3) edges
+    na, nb = np.cross(ea[:, 0], ea[:, 1]), np.cross(eb[:, 0], eb[:, 1])   # (P, 3) normals
+
+    def apart(axes, p, q):                      # axes (R, K, 3), triangles (R, 3, 3) -> (R, K)
+        pp, pq = axes @ p.transpose(0, 2, 1), axes @ q.transpose(0, 2, 1)
+        return (pp.max(axis=2) < pq.min(axis=2)) | (pq.max(axis=2) < pp.min(axis=2))
+
+    hit = ~apart(np.stack([na, nb], axis=1), a, b).any(axis=1)
+    rest = np.flatnonzero(hit)
+    if len(rest):
+        a, b, ea, eb, na, nb = a[rest], b[rest], ea[rest], eb[rest], na[rest], nb[rest]
+        axes = np.concatenate([np.cross(ea[:, :, None], eb[:, None, :]).reshape(-1, 9, 3),
+                               np.cross(na[:, None], ea), np.cross(nb[:, None], eb)], axis=1)   # (R, 15, 3)
+        hit[rest] = ~apart(axes, a, b).any(axis=1)
+    return hit
+
+
+def intersecting_pairs(mesh) -> np.ndarray:
+    """The pairs of non-adjacent triangles of a mesh that intersect.
+
+    Two triangles are *adjacent* when they share a vertex, vertices at bit-identical positions
+    counted as one (so the copies that :func:`cap_holes` makes where two sheets meet at a point,
+    and unwelded creases, are adjacent too).  A pair that shares no vertex and has a point in
+    common -- crossing, one poking through the other, overlapping in one plane, or merely
+    touching -- is a self-intersection.  Pairs that share a vertex are not tested (a fold
+    through a shared vertex is not found).
+
+    Broad phase: the triangles' axis-aligned boxes, paired through a KD-tree on their centres
+    (:func:`_box_pairs`); narrow phase: a vectorised separating-axis test in float64
+    (:func:`_triangles_intersect`), exact up to rounding relative to the triangles' size.
+    Measured on this 2-core machine with two other jobs running: 0.1-0.9 s on the 15 stitched
+    held-out shapes (12 000-49 000 faces), 1.8 s on 40 000 faces with a cap fan of 2 151 slivers.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        (V, 3) vertices, (F, 3) faces; open or closed, any winding.
+
+    Returns
+    -------
+    (P, 2) int64 array
+        Face index pairs ``i < j``, sorted.
+
+    Raises
+    ------
+    ValueError
+        ``mesh`` not a Trimesh, or with NaN or infinite vertices.
+    """
+    if not isinstance(mesh, trimesh.Trimesh):
+        raise ValueError(f"mesh must be a trimesh.Trimesh, got {type(mesh).__name__}")
+    verts = np.asarray(mesh.vertices, dtype=np.float64).reshape(-1, 3)
+    faces = np.asarray(mesh.faces, dtype=np.int64).reshape(-1, 3)
+    if not np.all(np.isfinite(verts)):
+        raise ValueError("mesh has NaN or infinite vertices")
+    if len(faces) < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    welded = _weld(verts)[faces]
+    tri = verts[faces]
+    valence = np.bincount(welded.ravel(), minlength=len(verts))
+    hub = np.argmax(valence[welded], axis=1)                # each face's vertex of most faces
+    hub = welded[np.arange(len(faces)), hub]
+    star = np.where(valence[hub] > _STAR, hub, -1)          # faces round a cap's centre: known adjacent
+    pairs = _box_pairs(tri, star)
+    shared = np.zeros(len(pairs), dtype=bool)
+    for i in range(3):
+        for j in range(3):
+            shared |= welded[pairs[:, 0], i] == welded[pairs[:, 1], j]
+    pairs = pairs[~shared]
+    hit = np.zeros(len(pairs), dtype=bool)
+    for s in range(0, len(pairs), _CHUNK):
+        p = pairs[s:s + _CHUNK]
+        hit[s:s + _CHUNK] = _triangles_intersect(tri[p[:, 0]], tri[p[:, 1]])
+    return pairs[hit]
+
+
+def self_intersections(mesh) -> int:
+    """The number of intersecting pairs of non-adjacent triangles (:func:`intersecting_pairs`).
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+
+    Returns
+    -------
+    int
+        0 for a mesh whose surface does not cross or touch itself.
+
+    Examples
+    --------
+    >>> import trimesh
+    >>> box = trimesh.creation.box()
+    >>> self_intersections(box)
+    0
+    >>> other = trimesh.creation.box().apply_translation([0.5, 0.5, 0.5])
+    >>> self_intersections(trimesh.util.concatenate([box, other])) > 0
+    True
+    """
+    return int(len(intersecting_pairs(mesh)))
+
+
+# ----------------------------------------------------------------------------- (vii) uniting overlapping pieces
+
+class _UnionFailed(RuntimeError):
+    """manifold3d refused a piece or returned an errored or empty union (its status says why)."""
+
+
+def _pieces(faces: np.ndarray, welded: np.ndarray):
+    """(F,) piece label of every face (faces joined over shared welded edges, as ``piece_count``) and the count."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n = len(faces)
+    w = welded[faces]
+    a, b = np.concatenate([w[:, 0], w[:, 1], w[:, 2]]), np.concatenate([w[:, 1], w[:, 2], w[:, 0]])
+    key = np.minimum(a, b) * (int(w.max()) + 1) + np.maximum(a, b)
+    face = np.tile(np.arange(n), 3)
+    order = np.argsort(key, kind="stable")
+    key, face = key[order], face[order]
+    start = np.concatenate([[True], key[1:] != key[:-1]])
+    first = face[np.flatnonzero(start)[np.cumsum(start) - 1]]   # the first face holding each edge
+    graph = coo_matrix((np.ones(len(face), dtype=np.int8), (face, first)), shape=(n, n))
+    count, labels = connected_components(graph, directed=False)
+    return labels.astype(np.int64), int(count)
+
+
+def _winding_number(point: np.ndarray, tri: np.ndarray) -> float:
+    """Generalised winding number of a closed, outward triangle surface (F, 3, 3) around ``point``."""
+    a, b, c = (tri[:, k] - point for k in range(3))
+    la, lb, lc = (np.linalg.norm(x, axis=1) for x in (a, b, c))
+    det = np.einsum("ij,ij->i", a, np.cross(b, c))
+    den = (la * lb * lc + np.einsum("ij,ij->i", a, b) * lc + np.einsum("ij,ij->i", b, c) * la
+           + np.einsum("ij,ij->i", c, a) * lb)
+    return float(np.sum(2.0 * np.arctan2(det, den)) / (4.0 * np.pi))
+
+
+def _to_manifold(verts: np.ndarray, faces: np.ndarray, face_index: np.ndarray):
+    """One closed piece as a manifold3d.Manifold, its input face numbers as ``face_id``."""
+    import manifold3d as mf
+
+    used, local = np.unique(faces, return_inverse=True)
+    solid = mf.Manifold(mf.Mesh64(vert_properties=np.ascontiguousarray(verts[used], dtype=np.float64),
+                                  tri_verts=np.ascontiguousarray(local.reshape(-1, 3), dtype=np.uint64),
+                                  face_id=np.ascontiguousarray(face_index, dtype=np.uint64)))
+    if solid.status() != mf.Error.NoError or solid.is_empty():
+        raise _UnionFailed(f"manifold3d refused it ({solid.status().name})")
+    return solid
+
+
+def _union(verts: np.ndarray, faces: np.ndarray, members: list, volumes: np.ndarray):
+    """The exact union of closed pieces (each an array of face indices): (verts, faces, face origin, bodies).
+
+    Raises :class:`_UnionFailed` when manifold3d refuses a piece, returns an errored or empty
+    union, or one whose volume is not between the largest piece's and the sum of the pieces'
+    (manifold3d's result is exact for pieces that do not cross themselves; this catches a union
+    that a piece crossing itself has spoilt).
+    """
+    import manifold3d as mf
+
+    solids = [_to_manifold(verts, faces[m], m) for m in members]
+    union = mf.Manifold.batch_boolean(solids, mf.OpType.Add)
+    if union.status() != mf.Error.NoError or union.is_empty():
+        raise _UnionFailed(f"the union is {'empty' if union.is_empty() else union.status().name}")
+    got, lo, hi = union.volume(), float(np.max(volumes)), float(np.sum(volumes))
+    if not lo * (1 - 1e-6) <= got <= hi * (1 + 1e-6):
+        raise _UnionFailed(f"the union's volume {got:.6g} is not between the largest piece's {lo:.6g} "
+                           f"and the pieces' sum {hi:.6g}")
+    # simplify() at the solid's own tolerance only drops the degenerate triangles a boolean can leave
+    union = union.simplify()
+    out = union.to_mesh64()
+    v = np.asarray(out.vert_properties, dtype=np.float64)[:, :3]
+    f = np.asarray(out.tri_verts, dtype=np.int64).reshape(-1, 3)
+    origin = np.asarray(out.face_id, dtype=np.int64).reshape(-1)
+    if len(f) == 0 or len(origin) != len(f):
+        raise _UnionFailed("manifold3d returned no triangles or no face ids")
+    return v, f, origin, len(union.decompose())
+
+
+def unite_pieces(mesh, *, pairs=None):
+    """Unite the closed pieces of a mesh that overlap, with exact booleans (manifold3d).
+
+    Pieces are the faces joined over shared edges, vertices at bit-identical positions welded
+    (as :func:`coalesce_lite.metrics.piece_count` counts them).  Two pieces *overlap* when a
+    triangle of one intersects a triangle of the other (:func:`intersecting_pairs`) or one lies
+    inside the other (a vertex of it has winding number > 1/2 about the other, tested where the
+    boxes nest and the surfaces do not meet).  Every group of closed pieces linked by overlaps
+    is replaced by its exact union (``manifold3d.Manifold.batch_boolean``, then ``simplify()``,
+    as ``data_gen.solid.build_shape`` does), so that it becomes one solid whose surface does not
+    cross itself.  Pieces that overlap nothing stay exactly as they are; so does every piece that
+    cannot go through manifold3d: a piece that is not closed (an edge not in exactly two faces,
+    opposite ways), encloses no positive volume (inside out), or that manifold3d refuses.
+    Those that overlap another piece are named in the warnings (their overlap stays).  If a
+    union fails, its pieces are kept un-united and a warning says so.  Never raises on geometry.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        (V, 3) vertices, (F, 3) faces, e.g. ``StitchResult.mesh`` before uniting.
+    pairs : (P, 2) int array, optional
+        ``intersecting_pairs(mesh)``, when the caller has it already.
+
+    Returns
+    -------
+    mesh : trimesh.Trimesh
+        ``process=False``.  Faces of the pieces left as they were first (in their input order,
+        their vertices renumbered in input order, unused ones dropped), then each union's
+        faces.  ``mesh`` itself (the same object) when nothing was united.
+    info : dict
+        ``pieces_before``, ``pieces_after`` (int): pieces of the input and of the output;
+        ``groups`` (list of list of int): the pieces of each union, numbered by their lowest
+        input face (piece 0 holds face 0); ``united`` (int): pieces that went into a union;
+        ``failed`` (list of list of int): groups whose union failed and stay as they were;
+        ``left_alone`` (dict of int to str): the pieces that cannot go through manifold3d and
+        why (not closed, not a 2-manifold, no positive volume), whether they overlap or not;
+        ``face_origin`` ((F',) int64): for every output face the input face it comes from (a
+        union face lies on, and in the plane of, that input face);
+        ``self_intersections_before``, ``self_intersections_after`` (int): intersecting
+        non-adjacent triangle pairs of input and output; ``warnings`` (list of str).
+
+    Raises
+    ------
+    ValueError
+        ``mesh`` not a Trimesh, or with NaN or infinite vertices.
+
+    Examples
+    --------
+    >>> import trimesh
+    >>> a, b = trimesh.creation.box(), trimesh.creation.box().apply_translation([0.5, 0.5, 0.5])
+    >>> out, info = unite_pieces(trimesh.util.concatenate([a, b]))
+    >>> info["pieces_before"], info["pieces_after"], info["self_intersections_after"]
+    (2, 1, 0)
+    >>> round(float(out.volume), 6), out.is_watertight
+    (1.875, True)
+    """
+    if pairs is None:
+        pairs = intersecting_pairs(mesh)                 # validates the mesh
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    verts = np.asarray(mesh.vertices, dtype=np.float64).reshape(-1, 3)
+    faces = np.asarray(mesh.faces, dtype=np.int64).reshape(-1, 3)
+    info = {"pieces_before": 0, "pieces_after": 0, "groups": [], "united": 0, "failed": [], "left_alone": {},
+            "face_origin": np.arange(len(faces), dtype=np.int64), "self_intersections_before": int(len(pairs)),
+            "self_intersections_after": int(len(pairs)), "warnings": []}
+    if len(faces) == 0:
+        return mesh, info
+    labels, count = _pieces(faces, _weld(verts))
+    info["pieces_before"] = info["pieces_after"] = count
+    members = [np.flatnonzero(labels == k) for k in range(count)]
+    tri = verts[faces]
+    lo = np.array([tri[m].reshape(-1, 3).min(axis=0) for m in members])
+    hi = np.array([tri[m].reshape(-1, 3).max(axis=0) for m in members])
+    solid = np.zeros(count, dtype=bool)                  # closed, outward: may go through manifold3d
+    volume = np.zeros(count)
+    for k, m in enumerate(members):
+        closed, open_edges = _closed(faces[m])
+        if not closed:
+            info["left_alone"][k] = (f"not closed ({open_edges} edges in one face)" if open_edges
+                                     else "not a 2-manifold (an edge in three or more faces, or wound inconsistently)")
+            continue
+        t = tri[m]
+        volume[k] = float(np.einsum("ij,ij->", t[:, 0], np.cross(t[:, 1], t[:, 2])) / 6.0)   # signed, outward > 0
+        solid[k] = volume[k] > 0
+        if not solid[k]:
+            info["left_alone"][k] = f"encloses no positive volume ({volume[k]:.3g}: flat or inside out)"
+    # which pieces overlap: surfaces that meet, or one piece inside another
+    links = {tuple(sorted(p)) for p in np.unique(labels[pairs], axis=0).tolist() if p[0] != p[1]}
+    for i in range(count):
+        for j in range(count):
+            if i == j or not solid[j] or (min(i, j), max(i, j)) in links:
+                continue
+            if np.all(lo[j] <= lo[i]) and np.all(hi[i] <= hi[j]):           # i's box inside j's
+                if _winding_number(verts[faces[members[i][0], 0]], tri[members[j]]) > 0.5:
+                    links.add((min(i, j), max(i, j)))
+    # groups of closed pieces linked by overlaps; overlaps with a piece that is not closed stay
+    parent = list(range(count))
+
+    def root(k):
+        while parent[k] != k:
+            parent[k] = parent[parent[k]]
+            k = parent[k]
+        return k
+
+    left_alone = set()
+    for i, j in sorted(links):
+        if solid[i] and solid[j]:
+            parent[root(i)] = root(j)
+        else:
+            left_alone.update(k for k in (i, j) if not solid[k])
+    for k in sorted(left_alone):
+        others = sorted({j for i, j in links if i == k} | {i for i, j in links if j == k})
+        info["warnings"].append(f"piece {k} ({len(members[k])} faces) overlaps piece(s) {others} but "
+                                f"{info['left_alone'][k]}: left out of the union, the overlap stays")
+    groups = {}
+    for k in range(count):
+        groups.setdefault(root(k), []).append(k)
+    groups = [g for g in groups.values() if len(g) > 1]
+    if not groups:
+        return mesh, info
+    out_verts, out_faces, origin, bodies, united = [], [], [], 0, set()
+    for group in groups:
+        try:
+            v, f, o, n = _union(verts, faces, [members[k] for k in group], volume[group])
+        except _UnionFailed as err:
+            info["failed"].append(group)
+            info["warnings"].append(f"uniting pieces {group} failed ({err}): they are kept as they were, "
+                                    f"overlapping")
+            continue
+        info["groups"].append(group)
+        united.update(group)
+        v, f, _ = _split_fans(v, f)
+        out_verts.append(v)
+        out_faces.append(f)
+        origin.append(o)
+        bodies += n
+    if not united:
+        return mesh, info
+    kept = np.flatnonzero(~np.isin(labels, sorted(united)))
+    used, local = np.unique(faces[kept], return_inverse=True)
+    new_verts, new_faces, offset = [verts[used]], [local.reshape(-1, 3)], len(used)
+    for v, f in zip(out_verts, out_faces):
+        new_verts.append(v)
+        new_faces.append(f + offset)
+        offset += len(v)
+    result = trimesh.Trimesh(np.concatenate(new_verts), np.concatenate(new_faces), process=False)
+    info["united"] = len(united)
+    info["pieces_after"] = count - len(united) + bodies
+    info["face_origin"] = np.concatenate([kept] + origin)
+    info["self_intersections_after"] = self_intersections(result)
+    return result, info
+
+
+# ----------------------------------------------------------------------------- all the steps
 
 @dataclass(frozen=True)
 class StitchResult:
@@ -1017,7 +1489,11 @@ class StitchResult:
     ----------
     mesh : trimesh.Trimesh
         Parts (unchanged, in ``parts`` order), the blended joint and the seam
-        rings, in that vertex order (``process=False``).
+        rings, in that vertex order, then the caps (``process=False``).  With
+        ``unite=True``, closed pieces that overlap are replaced by their exact
+        union (:func:`unite_pieces`): the pieces left as they were come first
+        (same faces, vertices renumbered), the unions' faces after them, so the
+        vertex order above holds only where nothing was united.
     joint_mesh : trimesh.Trimesh
         The joint after cutting and blending (the input joint unchanged on
         a fallback).
@@ -1027,7 +1503,8 @@ class StitchResult:
         Skipped loops and fallbacks, one line each.
     watertight : bool
         ``mesh`` is watertight and consistently wound (every edge in exactly
-        two faces, opposite ways).  Self-intersections are not checked.
+        two faces, opposite ways).  Self-intersections are counted apart
+        (``stats["self_intersections"]``).
     stats : dict
         ``loops`` (part loops), ``matched``, ``stitched`` (loops closed by a
         ring), ``removed_faces``, ``ring_faces``, ``loop_distance_before`` and
@@ -1037,12 +1514,39 @@ class StitchResult:
         ``fallback`` (True when the joint was left unstitched), ``manifold``
         (:func:`is_manifold` of ``mesh``); with ``cap=True`` also
         ``open_edges_before_caps``, ``caps`` (their number) and
-        ``split_vertices`` (vertex copies made by :func:`cap_holes`).
+        ``split_vertices`` (vertex copies made by :func:`cap_holes`);
+        ``pieces`` (of ``mesh``, counted as :func:`coalesce_lite.metrics.piece_count`
+        does), ``self_intersections`` (:func:`self_intersections` of ``mesh``)
+        (``timings`` has the seconds); with ``unite=True`` also
+        ``pieces_before_union`` (the pieces that seams and caps alone make),
+        ``self_intersections_before_union``, ``united_pieces`` (pieces that went
+        into a union), ``union_groups``, ``union_failed`` (groups kept un-united),
+        and ``union_left_alone`` (pieces that are not closed solids).
+
+        *Joined by seams* (:func:`coalesce_lite.metrics.is_joined`: one piece,
+        every part sewn) means one piece *before* uniting:
+        ``stats["pieces_before_union"] == 1``.  Uniting only merges pieces that
+        overlap; it adds no seam.  A part closed by caps alone stays unjoined
+        (its ``seams`` entry is empty) however it was united; but a part sewn to
+        a joint island that merely overlaps the rest is one piece after uniting
+        and two before, so ``is_joined`` of the united ``mesh`` would call it
+        joined.  Ask ``is_joined`` about the seams with ``pieces_before_union``.
     caps : list of str
         One description per cap, e.g. ``"part 'leg', loop 2 (165 vertices)"``
         or ``"an open boundary of the joint mesh (40 vertices)"`` (loop
         numbers count the part's loops, as in :func:`match_loops`'s
         warnings); empty with ``cap=False``.
+    seams : dict of str to list of int
+        Per part (every part given, in ``parts`` order), the numbers of its loops that a
+        seam ring closes (numbered as in ``caps`` and the warnings: the part's loops in
+        :func:`~coalesce_lite.erosion.boundary_loops` order), ascending; empty for a part
+        that no seam reaches, and for every part on a fallback. A part loop is either
+        here or capped (or, with ``cap=False``, left open).
+    timings : dict of str to float
+        Wall seconds of the checks after capping (kept out of ``stats``, which
+        are deterministic): ``"self_intersections"`` (:func:`intersecting_pairs`
+        of the stitched mesh) and, with ``unite=True``, ``"union"``
+        (:func:`unite_pieces`, its self-intersection count of the result included).
     """
 
     mesh: trimesh.Trimesh
@@ -1052,6 +1556,8 @@ class StitchResult:
     watertight: bool
     stats: dict
     caps: list = field(default_factory=list)
+    seams: dict = field(default_factory=dict)
+    timings: dict = field(default_factory=dict)
 
 
 def _closed(faces) -> tuple:
@@ -1074,9 +1580,21 @@ def _combine(parts: dict, joint: trimesh.Trimesh, rings=()):
     return np.concatenate(verts), np.concatenate(faces + list(rings)), offsets
 
 
+def _seam_numbers(cut_loops: list, matching: LoopMatching, parts: dict) -> dict:
+    """Per part, the loop numbers (as in the warnings and caps) of the loops that were cut along."""
+    number = _loop_numbers(matching)
+    seams = {name: [] for name in parts}
+    for m in cut_loops:
+        for i, other in enumerate(matching.loops):
+            if other.part == m.part and np.array_equal(other.part_loop, m.part_loop):
+                seams[m.part].append(number[i])
+                break
+    return {name: sorted(numbers) for name, numbers in seams.items()}
+
+
 def stitch(parts, joint_mesh, *, matching: LoopMatching | None = None, weight: float = 10.0,
            min_length: int = 7, starts: int = 4, max_distance: float = MAX_DISTANCE,
-           cap: bool = True) -> StitchResult:
+           cap: bool = True, unite: bool = True) -> StitchResult:
     """Stitch eroded parts and their synthesised joint into one mesh (all four steps).
 
     :func:`match_loops` (unless ``matching`` is given), :func:`cut_joint`,
@@ -1087,8 +1605,17 @@ def stitch(parts, joint_mesh, *, matching: LoopMatching | None = None, weight: f
     on a hard case, only on bad input.  Then, with ``cap=True``, whatever is
     still open (part loops without a stitched seam, open boundaries of the
     joint) is closed by :func:`cap_holes`, one warning per cap, so that the
-    result is watertight and manifold; self-intersections (a cap across a
-    joint that runs on into the part) are not checked.  Deterministic.
+    result is watertight and manifold.  Then, with ``unite=True``, closed
+    pieces of the result that overlap (a capped leg whose top runs into the
+    seat or the joint) are replaced by their exact union
+    (:func:`unite_pieces`), so that they become one solid; pieces that float
+    apart stay apart, and pieces that are not closed solids are left as they
+    are (a warning names those that overlap something).  Last, the
+    self-intersections of the result are counted (:func:`self_intersections`,
+    ``stats["self_intersections"]``, a warning when there are any: uniting
+    removes those *between* pieces it unites, not those inside one piece, such
+    as a cap across a joint that runs on into its part or a blended joint
+    through the part next to its seam).  Deterministic.
 
     Parameters
     ----------
@@ -1105,6 +1632,9 @@ def stitch(parts, joint_mesh, *, matching: LoopMatching | None = None, weight: f
     cap : bool, default True
         Close what stays open with :func:`cap_holes` (``False``: leave it
         open, to see what the seams alone close).
+    unite : bool, default True
+        Unite overlapping closed pieces with :func:`unite_pieces` (``False``:
+        keep what seams and caps made).
 
     Returns
     -------
@@ -1113,8 +1643,8 @@ def stitch(parts, joint_mesh, *, matching: LoopMatching | None = None, weight: f
     Raises
     ------
     ValueError
-        Bad input only (as :func:`match_loops`, plus ``weight``, ``matching``
-        and ``cap``).
+        Bad input only (as :func:`match_loops`, plus ``weight``, ``matching``,
+        ``cap`` and ``unite``).
 
     Examples
     --------
@@ -1126,6 +1656,8 @@ def stitch(parts, joint_mesh, *, matching: LoopMatching | None = None, weight: f
         raise ValueError(f"matching must be a LoopMatching (from match_loops), got {type(matching).__name__}")
     if not isinstance(cap, (bool, np.bool_)):
         raise ValueError(f"cap must be True or False, got {cap!r}")
+    if not isinstance(unite, (bool, np.bool_)):
+        raise ValueError(f"unite must be True or False, got {unite!r}")
     joint = _Joint(joint_mesh)                   # validates the joint mesh; built once for matching and cutting
     if matching is None:
         matching = match_loops(parts, joint_mesh, min_length=min_length, starts=starts,
@@ -1149,6 +1681,7 @@ def stitch(parts, joint_mesh, *, matching: LoopMatching | None = None, weight: f
         rings = [ring_faces(m.part_loop + offsets[m.part], m.joint_loop + part_offsets[-1], m.part_index)
                  for m in cut.loops]
         verts, faces, _ = _combine(parts, blended, rings)
+        seams = _seam_numbers(cut.loops, matching, parts)
         stats.update(stitched=len(cut.loops), removed_faces=cut.removed_faces,
                      ring_faces=int(sum(len(r) for r in rings)),
                      loop_distance_before=float(before), loop_distance_after=float(after))
@@ -1159,6 +1692,7 @@ def stitch(parts, joint_mesh, *, matching: LoopMatching | None = None, weight: f
         verts, faces, _ = _combine(parts, trimesh.Trimesh(joint.vertices, joint.faces, process=False))
         stats.update(stitched=0, fallback=True)
         joint_out = joint_mesh
+        seams = {name: [] for name in parts}
     caps = []
     if cap:
         open_before = _closed(faces)[1]
@@ -1177,7 +1711,26 @@ def stitch(parts, joint_mesh, *, matching: LoopMatching | None = None, weight: f
         stats.update(open_edges_before_caps=int(open_before), caps=len(caps),
                      split_vertices=int(len(verts) - n_verts - len(caps)))
     mesh = trimesh.Trimesh(verts, faces, process=False)
+    clock = time.perf_counter()
+    pairs = intersecting_pairs(mesh)
+    timings = {"self_intersections": time.perf_counter() - clock}
+    if unite:
+        clock = time.perf_counter()
+        mesh, info = unite_pieces(mesh, pairs=pairs)
+        warnings.extend(info["warnings"])
+        stats.update(pieces_before_union=info["pieces_before"], pieces=info["pieces_after"],
+                     self_intersections_before_union=info["self_intersections_before"],
+                     self_intersections=info["self_intersections_after"], united_pieces=info["united"],
+                     union_groups=len(info["groups"]), union_failed=len(info["failed"]),
+                     union_left_alone=len(info["left_alone"]))
+        timings["union"] = time.perf_counter() - clock
+        faces = np.asarray(mesh.faces, dtype=np.int64)
+    else:
+        stats.update(pieces=_pieces(faces, _weld(verts))[1] if len(faces) else 0, self_intersections=int(len(pairs)))
+    if stats["self_intersections"]:
+        warnings.append(f"{stats['self_intersections']} pairs of non-adjacent triangles of the result intersect "
+                        f"(inside a piece, or between pieces not united)")
     watertight, open_edges = _closed(faces)
     stats["boundary_edges"] = open_edges
     stats["manifold"] = bool(is_manifold(mesh))
-    return StitchResult(mesh, joint_out, matching, warnings, watertight, stats, caps)
+    return StitchResult(mesh, joint_out, matching, warnings, watertight, stats, caps, seams, timings)

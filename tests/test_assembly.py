@@ -209,3 +209,31 @@ def test_parts_from_pieces_and_loop_gaps(mug4, own_mug):
     gaps = loop_gaps(result.parts, result.joint_mesh)
     assert set(gaps) == {"body", "handle"} and all(0 <= g < 0.01 for g in gaps.values())   # measured < 1e-3
     assert loop_gaps(result.parts, trimesh.Trimesh()) == {}
+
+
+def test_connection_of_an_assembly(own_mug):
+    """What the stitching recorded (seams per part) and the connection measures on a real assembly."""
+    from coalesce_lite.assembly import loop_distances
+    from coalesce_lite.metrics import is_joined, loop_reach, piece_count
+    result, _ = own_mug
+    seams = result.stitch.seams
+    assert list(seams) == list(result.parts)
+    # every part loop is closed by a seam or capped, never both
+    loops = {name: len(boundary_loops(p)) for name, p in result.parts.items()}
+    capped = {name: [int(c.split("loop ")[1].split(" ")[0]) for c in result.stitch.caps
+                     if c.startswith(f"part {name!r}, loop ")] for name in result.parts}
+    for name in result.parts:
+        assert sorted(seams[name] + capped[name]) == list(range(loops[name])), name
+    assert sum(map(len, seams.values())) == result.stitch.stats["stitched"]
+    # the welded piece count agrees with the mesh's own counts on a stitched mesh
+    assert piece_count(result.mesh) == result.mesh.body_count == len(result.pieces())
+    # uniting overlapping pieces (stitch(unite=True)) only ever merges pieces; it adds no seam
+    stats = result.stitch.stats
+    assert stats["pieces"] == piece_count(result.mesh) <= stats["pieces_before_union"]
+    assert stats["self_intersections"] >= 0 and result.stitch.mesh is result.mesh
+    assert is_joined(result.mesh, seams, result.parts) == (piece_count(result.mesh) == 1
+                                                           and all(seams.values()))
+    # reach of the raw joint: loop_distances thresholded at 0.01 (surface distances)
+    aligned, raw = result.stages["aligned"], result.stages["raw_joint"]
+    want = {k: float(np.mean(d <= 0.01)) for k, d in loop_distances(aligned, raw).items()}
+    assert loop_reach(aligned, raw) == want and all(0.0 < v <= 1.0 for v in want.values())

@@ -124,6 +124,44 @@ def test_rows_for_every_method_with_finite_values(mug_gt):
     assert set(mug_gt.means) == set(METHODS)
 
 
+def test_rows_carry_the_connection_measures(mug_gt):
+    """pieces for all; joined for the stitched methods only; reach of the raw joint where there is one."""
+    assert {"pieces", "joined", "reach", "reach_body", "reach_handle", "reach_seat"} <= set(ev.COLUMNS)
+    assert ev.REACH_COLUMNS == ("reach_back", "reach_seat", "reach_leg", "reach_arm", "reach_body",
+                                "reach_handle")
+    by = {r["method"]: r for r in mug_gt.rows}
+    for method, row in by.items():
+        assert isinstance(row["pieces"], int) and row["pieces"] >= 1
+        stitched = method in ("stitched", "stitched_no_tto")
+        assert isinstance(row["joined"], bool) if stitched else math.isnan(row["joined"]), method
+        has_joint = method in ("before_opt", "after_opt", "stitched", "stitched_no_tto")
+        for label in ("body", "handle"):
+            value = row[f"reach_{label}"]
+            assert (0.0 <= value <= 1.0) if has_joint else math.isnan(value), (method, label)
+        assert all(math.isnan(row[f"reach_{label}"]) for label in ("back", "seat", "leg", "arm"))
+        if has_joint:
+            assert row["reach"] == pytest.approx((row["reach_body"] + row["reach_handle"]) / 2)
+            assert row["reach_body"] == by["before_opt"]["reach_body"]    # one raw joint under gt
+    # joined is one piece joined by seams: never joined when the mesh is in several pieces
+    for method in ("stitched", "stitched_no_tto"):
+        assert not by[method]["joined"] or by[method]["pieces"] == 1
+    assert by["naive"]["pieces"] == 1                                   # the un-eroded mug: one piece
+    assert mug_gt.means["stitched"]["joined"] in (0.0, 1.0)
+
+
+def test_connection_of_one_assembly():
+    from coalesce_lite.assembly import assemble
+    inp = protocol_input("mug", 4, "gt")
+    result = assemble(inp.parts, "mug", align=False, tto_rounds=0, resolution=64)
+    conn = ev.connection(result, "mug")
+    assert set(conn) == {"pieces", "joined", "seams", "reach", *ev.REACH_COLUMNS}
+    assert conn["seams"] == {k: len(v) for k, v in result.stitch.seams.items()}
+    assert conn["joined"] == (conn["pieces"] == 1 and all(conn["seams"].values()))
+    assert math.isnan(conn["reach_leg"]) and 0.0 < conn["reach_body"] <= 1.0
+    with pytest.raises(ValueError, match="category"):
+        ev.connection(result, "table")
+
+
 def test_stitched_beats_the_eroded_parts(mug_gt):
     by = {r["method"]: r for r in mug_gt.rows}
     # measured on mug 4: stitched 0.083, eroded 0.113 (ratio 0.73); margin 0.12
@@ -150,8 +188,12 @@ def test_csv_and_markdown_round_trip(mug_gt, tmp_path):
     text = md_path.read_text()
     assert text.splitlines()[0] == "`coalesce-lite evaluate --category mug --protocol gt --count 1 --no-baselines`"
     assert "tto_rounds=2" in text                 # non-default settings are stated
-    assert sum(line.startswith("| ") for line in text.splitlines()) == 1 + len(METHODS)
+    # the main table (header + a row per method) and the reach table (header + 2 rows)
+    assert sum(line.startswith("| ") for line in text.splitlines()) == 1 + len(METHODS) + 3
     assert f"{mug_gt.means['stitched']['chamfer_x1e3']:.3f}" in text
+    assert "| pieces | joined | reach | joint gap |" in text and "Watertight is not joined" in text
+    assert "| raw joint of | body (n=1) | handle (n=1) |" in text
+    assert f"| {mug_gt.means['stitched']['reach_handle']:.2f} |" in text
     assert not list((tmp_path / "results").glob(".*"))         # no temporary files left
 
 
@@ -181,6 +223,7 @@ def test_jitter_aligns_and_takes_extra_methods():
     (dict(category="mug", protocol="gt", count=0), "count"),
     (dict(category="mug", protocol="gt", methods={"eroded": lambda p, o, i: None}), "methods"),
     (dict(category="mug", protocol="gt", methods={"x": 3}), "methods"),
+    (dict(category="mug", protocol="gt", family="teapot"), "family"),
 ])
 def test_bad_input_is_named(kwargs, word):
     with pytest.raises(ValueError, match=word):
@@ -195,6 +238,12 @@ def test_bad_protocol_input_and_result_are_named(tmp_path):
     with pytest.raises(ValueError, match="EvaluationResult"):
         write_results({"rows": []}, tmp_path)
     (tmp_path / "other.csv").write_text("a,b\n1,2\n")
+    # a CSV from before the connection measures still reads, the new columns NaN
+    (tmp_path / "old.csv").write_text(",".join(ev.LEGACY_COLUMNS) + "\n"
+                                      "mug,gt,4,stitched,0.1,0.2,true,true,3,0.001,1.0,0.1,0.2\n")
+    (old,) = read_rows(tmp_path / "old.csv")
+    assert old["pieces"] == 3 and old["watertight"] is True and old["joint_gap"] == 0.001
+    assert math.isnan(old["joined"]) and math.isnan(old["reach"]) and math.isnan(old["reach_body"])
     with pytest.raises(ValueError, match="not an evaluation CSV"):
         read_rows(tmp_path / "other.csv")
 
@@ -221,7 +270,36 @@ def test_mixed_protocol_takes_parts_of_different_objects(tmp_path):
     by = {r["method"]: r for r in result.rows}
     assert all(math.isnan(r["chamfer_x1e3"]) and math.isnan(r["lfd"]) for r in result.rows)
     assert by["stitched"]["watertight"] and math.isfinite(by["stitched"]["joint_gap"])
+    assert isinstance(by["stitched"]["joined"], bool) and math.isfinite(by["stitched"]["reach_handle"])
     assert not any(w.startswith("alignment skipped") for w in result.warnings[4])
     png = ev.render_stitched(result, tmp_path)
     assert png.name == "mug_mixed.png" and png.stat().st_size > 1000
     assert "Parts from different objects" in ev._markdown(result)
+
+
+def test_a_family_of_designs_is_evaluated_under_its_own_name(tmp_path):
+    """--family: test shapes of one design family, results in <category>-<family>_<protocol>.*"""
+    import data_gen
+
+    inp = protocol_input("chair", 4, "gt", family="stool")
+    assert inp.shape.family == "stool"
+    assert np.array_equal(inp.ground_truth.vertices, data_gen.generate("chair", 4, family="stool").mesh.vertices)
+    mixed = protocol_input("mug", 4, "mixed", family="bowl")
+    assert mixed.params["sources"] == ev.mixed_sources("mug", 4, "bowl") == {"body": 4, "handle": 9}
+    result = evaluate_protocol("mug", "gt", count=1, family="top_handle", **SMALL)
+    assert result.family == "top_handle" and "--family top_handle" in result.command
+    csv_path, md_path = write_results(result, tmp_path)
+    assert csv_path.name == "mug-top_handle_gt.csv" and "of the family `top_handle`" in md_path.read_text()
+    assert {r["method"] for r in read_rows(csv_path)} == set(result.methods)
+
+
+def test_connection_table_counts_pieces_and_joins(mug_gt):
+    rows = [dict(r) for r in mug_gt.rows]
+    line = ev.connection_table({("mug", "gt"): rows}).splitlines()[2]
+    stitched = next(r for r in rows if r["method"] == "stitched")
+    assert line.startswith(f"| mug | gt | 1 | {int(stitched['pieces'] == 1)} | {int(stitched['joined'] is True)} |")
+    assert f"handle {stitched['reach_handle']:.2f}" in line
+    two_pieces = [{**r, "pieces": 2, "joined": False} for r in rows]
+    assert "| mug | gt | 1 | 0 | 0 | 2.0 |" in ev.connection_table({("mug", "gt"): two_pieces})
+    with pytest.raises(ValueError, match="no 'stitched' rows"):
+        ev.connection_table({("mug", "gt"): [r for r in rows if r["method"] != "stitched"]})

@@ -241,7 +241,11 @@ def test_blending_meets_the_part_loops_and_keeps_the_shape(case):
 def test_stitch_closes_every_seam(case):
     parts, joint, result = case
     out = stitch(parts, joint, matching=result)
-    assert out.warnings == [] and not out.stats["fallback"]
+    # the only warning: the blended joint crosses the parts next to the seams (inside the one piece)
+    n_cross = out.stats["self_intersections"]
+    assert out.warnings == [f"{n_cross} pairs of non-adjacent triangles of the result intersect (inside a piece, "
+                            f"or between pieces not united)"] and not out.stats["fallback"]
+    assert out.stats["pieces"] == out.stats["pieces_before_union"] == 1 and out.stats["united_pieces"] == 0
     assert out.stats["stitched"] == len(result.matched) and out.stats["boundary_edges"] == 0 and out.watertight
     assert out.mesh.is_watertight and out.mesh.is_winding_consistent          # trimesh agrees
     n = sum(len(p.vertices) for p in parts.values())
@@ -393,3 +397,91 @@ def test_coverage_gate(monkeypatch):
     monkeypatch.setattr(stitching, "MIN_COVERAGE", 0.999)
     gated = match_loop(circle, normals, cyl)
     assert not gated.matched and "follows only" in gated.reason
+
+
+# ----------------------------------------------------------------------------- self-intersections, uniting pieces
+
+def _box(size=1.0, at=(0.0, 0.0, 0.0)):
+    return trimesh.creation.box(extents=[size] * 3).apply_translation(at)
+
+
+def test_self_intersections_on_constructed_cases():
+    from coalesce_lite.stitching import intersecting_pairs, self_intersections
+    box = _box()
+    assert self_intersections(box) == 0 and self_intersections(trimesh.creation.icosphere(subdivisions=4)) == 0
+    crossing = trimesh.util.concatenate([box, _box(at=(0.5, 0.5, 0.5))])
+    pairs = intersecting_pairs(crossing)
+    assert len(pairs) > 0 and np.all(pairs[:, 0] < 12) and np.all(pairs[:, 1] >= 12)   # only box against box
+    apart = trimesh.util.concatenate([box, _box(at=(2.0, 0.0, 0.0))])
+    assert self_intersections(apart) == 0
+    # a large fan (a cap's centre, valence 400) through a fine sphere: every crossing found
+    ring = np.stack([np.cos(t := np.linspace(0, 2 * np.pi, 400, endpoint=False)), np.sin(t), np.zeros_like(t)], 1)
+    fan = trimesh.Trimesh(np.vstack([ring * 0.3, [[0, 0, 0]]]),
+                          [[k, (k + 1) % 400, 400] for k in range(400)], process=False)
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.2)
+    both = trimesh.util.concatenate([fan, sphere])
+    crossed = {int(f) - 400 for f in intersecting_pairs(both)[:, 1]}
+    z = sphere.vertices[sphere.faces][:, :, 2]
+    assert crossed == set(np.flatnonzero((z.min(1) <= 0) & (z.max(1) >= 0)).tolist())   # the equator's faces
+    with pytest.raises(ValueError, match="trimesh.Trimesh"):
+        self_intersections(box.vertices)
+
+
+def test_unite_pieces_overlapping_nested_and_apart():
+    from coalesce_lite.stitching import self_intersections, unite_pieces
+    a, b = _box(), _box(at=(0.5, 0.5, 0.5))
+    out, info = unite_pieces(trimesh.util.concatenate([a, b]))
+    assert info["pieces_before"] == 2 and info["pieces_after"] == 1 and info["groups"] == [[0, 1]]
+    assert out.is_watertight and is_manifold(out) and out.volume == pytest.approx(2 - 0.125)
+    assert self_intersections(out) == 0 == info["self_intersections_after"] < info["self_intersections_before"]
+    assert info["warnings"] == [] and len(info["face_origin"]) == len(out.faces)
+    # a box inside another: no surface crosses, still one solid (the outer box)
+    out, info = unite_pieces(trimesh.util.concatenate([_box(2.0), _box(0.5)]))
+    assert info["pieces_after"] == 1 and out.volume == pytest.approx(8.0)
+    # apart pieces: the very same mesh back
+    apart = trimesh.util.concatenate([a, _box(at=(3.0, 0, 0)), _box(at=(0, 3.0, 0))])
+    out, info = unite_pieces(apart)
+    assert out is apart and info["pieces_before"] == info["pieces_after"] == 3 and info["groups"] == []
+
+
+def test_unite_pieces_leaves_what_is_not_a_closed_solid(monkeypatch):
+    import manifold3d
+    from coalesce_lite.stitching import unite_pieces
+    a = _box()
+    side = np.all(np.isclose(a.face_normals, [1, 0, 0]), axis=1)
+    open_box = _box(at=(0.5, 0.5, 0.5))
+    open_box = trimesh.Trimesh(open_box.vertices, open_box.faces[~side], process=False)   # one side missing
+    closed = _box(at=(3.0, 0.0, 0.0))
+    mesh = trimesh.util.concatenate([a, open_box, closed])
+    out, info = unite_pieces(mesh)
+    assert out is mesh and info["pieces_after"] == 3 and list(info["left_alone"]) == [1]
+    assert len(info["warnings"]) == 1
+    assert "piece 1 (10 faces) overlaps piece(s) [0] but not closed" in info["warnings"][0]
+    # a union that manifold3d returns empty: kept as it was, said so
+    monkeypatch.setattr(manifold3d.Manifold, "batch_boolean", staticmethod(lambda solids, op: manifold3d.Manifold()))
+    both = trimesh.util.concatenate([a, _box(at=(0.5, 0.5, 0.5))])
+    out, info = unite_pieces(both)
+    assert out is both and info["failed"] == [[0, 1]] and info["pieces_after"] == 2
+    assert "uniting pieces [0, 1] failed (the union is empty)" in info["warnings"][0]
+
+
+def test_stitch_unites_a_capped_part_that_runs_into_the_joint():
+    # tube b sits inside the joint but too far off its loop to be sewn: capped, a closed piece overlapping it
+    a = trimesh.creation.cylinder(radius=0.1, height=0.2, sections=32).apply_translation([0, 0, -0.2])
+    b = trimesh.creation.cylinder(radius=0.05, height=0.2, sections=32).apply_translation([0, 0, 0.15])
+    joint = trimesh.creation.cylinder(radius=0.1, height=0.3, sections=48)
+    bottom = np.isclose(a.face_normals[:, 2], 1.0)
+    a_open = trimesh.Trimesh(a.vertices, a.faces[~bottom], process=False)
+    top = np.isclose(b.face_normals[:, 2], -1.0)
+    b_open = trimesh.Trimesh(b.vertices, b.faces[~top], process=False)
+    plain = stitch({"a": a_open, "b": b_open}, joint, unite=False)
+    out = stitch({"a": a_open, "b": b_open}, joint)
+    assert plain.stats["pieces"] >= 2 and plain.stats["self_intersections"] > 0
+    assert out.stats["pieces_before_union"] == plain.stats["pieces"] and out.stats["pieces"] == 1
+    # the capped b no longer crosses the joint; what stays crosses inside the piece a and the joint sewn
+    assert out.watertight and out.stats["manifold"] and out.stats["united_pieces"] == plain.stats["pieces"]
+    assert out.stats["self_intersections"] < plain.stats["self_intersections"]
+    assert sum("pairs of non-adjacent triangles" in w for w in out.warnings) == 1
+    assert out.seams == plain.seams and out.caps == plain.caps            # uniting adds no seam
+    with pytest.raises(ValueError, match="unite must be True or False"):
+        stitch({"a": a_open}, joint, unite=1)
