@@ -157,3 +157,22 @@ def test_check_versions_flags_what_differs(tmp_path):
     assert "WARNING: no-such-package-here is missing" in report
     with pytest.raises(ValueError, match="sequence of names"):
         check_versions("numpy", lock=lock)
+
+
+def test_cpu_code_paths_are_pinned_for_every_test_and_notebook():
+    """conftest.py applies .ci/cpu.env before numpy and torch load (nbval's kernels inherit it)."""
+    import os
+    import subprocess
+
+    pinned = {}
+    for line in (ROOT / ".ci" / "cpu.env").read_text().splitlines():
+        if line.strip() and not line.startswith("#"):
+            key, _, value = line.partition("=")
+            pinned[key] = value.strip('"')
+    assert {"NPY_DISABLE_CPU_FEATURES", "ATEN_CPU_CAPABILITY", "MKL_CBWR"} <= set(pinned)
+    assert {k: os.environ.get(k) for k in pinned} == pinned
+    # the shell scripts read the same file: a sourced copy gives the same values
+    shell = subprocess.run(["bash", "-c", "set -a; . .ci/cpu.env; set +a; env"], cwd=ROOT, check=True,
+                           capture_output=True, text=True, env={"PATH": os.environ["PATH"]}).stdout
+    assert {k: v for k, v in (l.split("=", 1) for l in shell.splitlines() if "=" in l) if k in pinned} == pinned
+    assert "execute-notebooks" in (ROOT / ".ci" / "refresh").read_text()
