@@ -6,7 +6,7 @@ first the three style choices, then *all* continuous dimensions (also those
 that the chosen styles do not use), so that a seed's dimensions do not depend
 on its styles.  ``params`` keeps only the dimensions that the shape uses.
 
-Design families (:data:`FAMILIES`, :func:`family_parts`; opt-in, each with
+Design families (:data:`FAMILIES`, :data:`FAMILY_BUILDERS`; opt-in, each with
 its own random stream, the classic generator above untouched):
 
 * ``classic``: :func:`chair_parts`;
@@ -718,33 +718,6 @@ def _cantilever(rng):
     return parts, style, d
 
 
-_FAMILY_BUILDERS = {"spindle_back": _spindle_back, "round_seat": _round_seat, "stool": _stool,
-                    "panel_legs": _panel_legs, "resting_arms": _resting_arms, "cantilever": _cantilever}
-
-
-def family_parts(family: str, rng):
-    """Draw one chair of ``family`` (see :data:`FAMILIES`).
-
-    Parameters
-    ----------
-    family : str
-        One of :data:`FAMILIES`; ``"classic"`` is :func:`chair_parts`.
-    rng : numpy.random.Generator
-
-    Returns
-    -------
-    parts, style, params
-        As for :func:`chair_parts`; a non-classic family's ``params`` holds
-        every dimension that the family draws (also those its styles skip).
-
-    Raises
-    ------
-    ValueError
-        For an unknown family.
-    """
-    if family == "classic":
-        return chair_parts(rng)
-    if family not in _FAMILY_BUILDERS:
-        raise ValueError(f"unknown chair family {family!r}: expected one of {FAMILIES}")
-    parts, style, d = _FAMILY_BUILDERS[family](rng)
-    return parts, style, {k: float(v) for k, v in d.items()}
+#: The builder of each family but "classic": ``rng -> (parts, style, dimensions)``.
+FAMILY_BUILDERS = {"spindle_back": _spindle_back, "round_seat": _round_seat, "stool": _stool,
+                   "panel_legs": _panel_legs, "resting_arms": _resting_arms, "cantilever": _cantilever}

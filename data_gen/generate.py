@@ -55,7 +55,7 @@ PART_NAMES = {"chair": ("back", "seat", "leg", "arm"), "mug": ("body", "handle")
 #: Design families of each category; the first, ``"classic"``, is the default.
 FAMILIES = {"chair": chairs.FAMILIES, "mug": mugs.FAMILIES}
 _BUILDERS = {"chair": chair_parts, "mug": mug_parts}
-_FAMILY_BUILDERS = {"chair": chairs.family_parts, "mug": mugs.family_parts}
+_FAMILY_BUILDERS = {"chair": chairs.FAMILY_BUILDERS, "mug": mugs.FAMILY_BUILDERS}
 
 
 def check_seed(seed) -> int:
@@ -133,6 +133,7 @@ def generate(category: str, seed: int, family: str = "classic") -> LabeledShape:
     if family == "classic":
         parts, style, params = _BUILDERS[category](np.random.default_rng(seed))
     else:
-        parts, style, params = _FAMILY_BUILDERS[category](family, family_rng(category, family, seed))
+        parts, style, dims = _FAMILY_BUILDERS[category][family](family_rng(category, family, seed))
+        params = {k: float(v) for k, v in dims.items()}  # every dimension the family draws
     return build_shape(category, PART_NAMES[category], parts, seed=seed, style=style, params=params,
                        family=family)

@@ -9,7 +9,7 @@ in the x-y plane whose two ends sink into the wall; a copy of the cavity,
 widened by a third of the wall, is subtracted from it so that it never
 reaches into the cup and its faces never touch the inner wall.
 
-Design families (:data:`FAMILIES`, :func:`family_parts`; opt-in, each with
+Design families (:data:`FAMILIES`, :data:`FAMILY_BUILDERS`; opt-in, each with
 its own random stream, the classic generator above untouched):
 
 * ``classic``: :func:`mug_parts`;
@@ -520,33 +520,6 @@ def _flat_handle(rng):
     return {"body": body.part(), "handle": handle}, style, d
 
 
-_FAMILY_BUILDERS = {"rimmed": _rimmed, "conical": _conical, "bowl": _bowl, "slanted_handle": _slanted,
-                    "top_handle": _top_handle, "flat_handle": _flat_handle}
-
-
-def family_parts(family: str, rng):
-    """Draw one mug of ``family`` (see :data:`FAMILIES`).
-
-    Parameters
-    ----------
-    family : str
-        One of :data:`FAMILIES`; ``"classic"`` is :func:`mug_parts`.
-    rng : numpy.random.Generator
-
-    Returns
-    -------
-    parts, style, params
-        As for :func:`mug_parts`; a non-classic family's ``params`` holds
-        every dimension that the family draws (also those its styles skip).
-
-    Raises
-    ------
-    ValueError
-        For an unknown family.
-    """
-    if family == "classic":
-        return mug_parts(rng)
-    if family not in _FAMILY_BUILDERS:
-        raise ValueError(f"unknown mug family {family!r}: expected one of {FAMILIES}")
-    parts, style, d = _FAMILY_BUILDERS[family](rng)
-    return parts, style, {k: float(v) for k, v in d.items()}
+#: The builder of each family but "classic": ``rng -> (parts, style, dimensions)``.
+FAMILY_BUILDERS = {"rimmed": _rimmed, "conical": _conical, "bowl": _bowl, "slanted_handle": _slanted,
+                   "top_handle": _top_handle, "flat_handle": _flat_handle}
