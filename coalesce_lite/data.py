@@ -23,12 +23,22 @@ key                   dtype, shape        meaning
 ``match_points``      float32 (1024,3)    eroded-part surface near the joints
                                           (for L_match)
 ``match_normals``     float32 (1024,3)    their normals
+``sample_joint``      int16 (n,)          only with ``balance="joints"``: the
+                                          joint each sample was drawn for (an
+                                          index into ``joint_pairs``), -1 for
+                                          groups 1 and 2
+``match_joint``       int16 (1024,)       only with ``balance="joints"``: the
+                                          joint of each match point
+``joint_pairs``       int64 (J,2)         only with ``balance="joints"``: the
+                                          two part labels meeting at each joint
 ====================  ==================  ========================================
 
 Everything that changes these arrays (tau, sample count, voxel resolution,
-point counts, and the erosion and sampling code versions) is in
-``extras_config`` and so in the configuration hash: a folder built with other
-settings is refused instead of being mixed.
+point counts, the erosion and sampling code versions, and the ``balance``
+mode of the samples) is in ``extras_config`` and so in the configuration
+hash: a folder built with other settings is refused instead of being mixed.
+``balance`` enters ``extras_config`` only when it is not ``"none"``, so the
+datasets built before the option existed keep their hash.
 
 >>> from coalesce_lite.data import build_training_dataset
 >>> ds = build_training_dataset("mug", 5, "/tmp/mug_train", progress=False)   # doctest: +SKIP
@@ -58,8 +68,12 @@ def _version(module) -> str:
                or coalesce_lite.__version__)
 
 
-def training_extras(tau: float, n_samples: int, resolution: int):
+def training_extras(tau: float, n_samples: int, resolution: int, balance: str = "none"):
     """The ``(extras, extras_config)`` pair that :func:`build_training_dataset` uses.
+
+    ``balance`` is passed to :func:`coalesce_lite.sampling.joint_focused_samples`;
+    it is added to ``extras_config`` (and the joint arrays to the extras) only
+    when it is not ``"none"``.
 
     Returns
     -------
@@ -70,6 +84,8 @@ def training_extras(tau: float, n_samples: int, resolution: int):
         JSON-serialisable settings, hashed into the dataset configuration.
     """
     from . import erosion, sampling
+    if not isinstance(balance, str) or balance not in sampling.BALANCE_MODES:
+        raise ValueError(f"balance must be one of {list(sampling.BALANCE_MODES)}, got {balance!r}")
 
     def extras(shape) -> dict:
         pp = erosion.erode_points(shape.mesh, shape.face_labels, shape.part_names,
@@ -77,8 +93,8 @@ def training_extras(tau: float, n_samples: int, resolution: int):
                                   tau=tau, seed=shape.seed)
         js = sampling.joint_focused_samples(shape.mesh, shape.face_labels, shape.part_names,
                                             n=n_samples, resolution=resolution, tau=tau,
-                                            seed=shape.seed)
-        return {
+                                            seed=shape.seed, balance=balance)
+        out = {
             "part_points": np.asarray(pp.points, dtype=np.float32),
             "part_normals": np.asarray(pp.normals, dtype=np.float32),
             "joint_distance": np.asarray(pp.joint_distance, dtype=np.float32),
@@ -89,16 +105,24 @@ def training_extras(tau: float, n_samples: int, resolution: int):
             "match_points": np.asarray(js.match_points, dtype=np.float32),
             "match_normals": np.asarray(js.match_normals, dtype=np.float32),
         }
+        if balance != "none":
+            out["sample_joint"] = np.asarray(js.sample_joint, dtype=np.int16)
+            out["match_joint"] = np.asarray(js.match_joint, dtype=np.int16)
+            out["joint_pairs"] = np.asarray(js.joint_pairs, dtype=np.int64).reshape(-1, 2)
+        return out
 
     config = {"tau": tau, "n_samples": n_samples, "resolution": resolution,
               "n_points": N_POINTS, "n_local": N_LOCAL, "n_surface": N_SURFACE,
               "erosion_version": _version(erosion), "sampling_version": _version(sampling)}
+    if balance != "none":           # absent for the default: older datasets keep their hash
+        config["balance"] = balance
     return extras, config
 
 
 def build_training_dataset(category, count, out, *, seed=0, tau=None, n_samples=16384,
                            resolution=256, shapes_only=False, progress=True,
-                           overwrite=False, families=data_gen.dataset.DEFAULT_FAMILIES) -> "data_gen.Dataset":
+                           overwrite=False, families=data_gen.dataset.DEFAULT_FAMILIES,
+                           balance="none") -> "data_gen.Dataset":
     """Build (or resume) a training dataset: shapes, part points, occupancy samples.
 
     Parameters
@@ -127,6 +151,12 @@ def build_training_dataset(category, count, out, *, seed=0, tau=None, n_samples=
         Design families to draw the shapes from (``data_gen.FAMILIES[category]``);
         each shape's family follows from its seed (:func:`data_gen.dataset.family_of`),
         so the split is the same whatever the families. Leave one out to hold it out.
+    balance : {"none", "joints"}, default "none"
+        ``"joints"``: every joint gets an equal share of the joint-volume
+        samples and match points, and the shape files also hold
+        ``sample_joint``, ``match_joint`` and ``joint_pairs`` (see
+        :func:`coalesce_lite.sampling.joint_focused_samples`).  Part of the
+        configuration hash when not ``"none"``.
 
     Returns
     -------
@@ -135,7 +165,7 @@ def build_training_dataset(category, count, out, *, seed=0, tau=None, n_samples=
     Raises
     ------
     ValueError
-        Bad category, count, tau, n_samples, resolution, families or folder (see
+        Bad category, count, tau, n_samples, resolution, balance, families or folder (see
         :func:`data_gen.build_dataset`).
     """
     if category not in data_gen.CATEGORIES:
@@ -146,7 +176,7 @@ def build_training_dataset(category, count, out, *, seed=0, tau=None, n_samples=
     tau = check_tau(DEFAULT_TAU[category] if tau is None else tau)
     n_samples = check_positive_int(n_samples, "n_samples")
     resolution = check_positive_int(resolution, "resolution")
-    extras, extras_config = training_extras(tau, n_samples, resolution)
+    extras, extras_config = training_extras(tau, n_samples, resolution, balance)
     return data_gen.build_dataset(category, count, out, seed=seed, extras=extras,
                                   extras_config=extras_config, progress=progress,
                                   overwrite=overwrite, families=families)

@@ -27,16 +27,20 @@ joint, with outward normals, used by ``L_match`` and test-time optimisation.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
+from scipy.ndimage import label as _label_components
 from scipy.ndimage import maximum_filter1d
 from scipy.spatial import cKDTree
 
 from ._checks import check_labels, check_mesh, check_seed, check_tau
 from .occupancy import inside_test
-from .surface import boundary_distance, sample_surface, segmentation_boundary
+from .surface import (_edge_faces, boundary_distance, sample_surface, segmentation_boundary,
+                      weld_vertices)
 
-__all__ = ["JointSamples", "joint_focused_samples", "group_sizes", "DILATION_STEPS", "N_MATCH"]
+__all__ = ["JointSamples", "joint_focused_samples", "group_sizes", "DILATION_STEPS", "N_MATCH",
+           "BALANCE_MODES"]
 
 VERSION = "1.0"         # bump when the samples change (it goes into dataset configuration hashes)
 
@@ -46,6 +50,8 @@ _N_SURFACE = 65536      # random surface samples for groups 0/1 and the match po
 _MAX_ROUNDS = 50        # rejection-sampling rounds before giving up
 _STRADDLE_STOP = 8.0    # straddling triangles this many lattice spacings across get a lattice
 _JITTER_MARGIN = 1e-4   # fraction of a voxel kept clear of voxel faces
+BALANCE_MODES = ("none", "joints")   # how the joint-volume budget is split (see joint_focused_samples)
+_MIN_JOINT_FRACTION = 0.02   # seed components below this fraction of the largest are fragments
 
 
 @dataclass
@@ -80,6 +86,20 @@ class JointSamples:
         ``1 / resolution``; voxel ``(i, j, k)`` spans ``-0.5 + [i, i+1) * voxel_size``
         along x, and so on.
     tau : float
+    balance : str
+        ``"none"`` or ``"joints"`` (see :func:`joint_focused_samples`).
+    sample_joint : (n,) int16 or None
+        With ``balance="joints"``: the joint each point was drawn for (an
+        index into ``joint_pairs``), -1 for groups 1 and 2; ``None`` otherwise.
+    match_joint : (1024,) int16 or None
+        With ``balance="joints"``: the joint each match point was chosen for
+        (it is among the eroded samples nearest to that joint's cut);
+        ``None`` otherwise.
+    seed_joint : (K0,) int16 or None
+        With ``balance="joints"``: the joint of each seed voxel.
+    joint_pairs : (J, 2) int64 or None
+        With ``balance="joints"``: the two part labels (low, high) that meet
+        at each joint.
     """
 
     points: np.ndarray
@@ -94,6 +114,16 @@ class JointSamples:
     resolution: int
     voxel_size: float
     tau: float
+    balance: str = "none"
+    sample_joint: Optional[np.ndarray] = None
+    match_joint: Optional[np.ndarray] = None
+    seed_joint: Optional[np.ndarray] = None
+    joint_pairs: Optional[np.ndarray] = None
+
+    @property
+    def n_joints(self) -> Optional[int]:
+        """Number of separate joints (``None`` unless ``balance="joints"``)."""
+        return None if self.joint_pairs is None else len(self.joint_pairs)
 
     def __len__(self) -> int:
         return len(self.points)
@@ -364,6 +394,179 @@ def _match_points(surf, boundary: _Boundary, tau: float):
     return cand[order], dist[order]
 
 
+# ------------------------------------------------------------- joints
+def _boundary_pairs(mesh, labels: np.ndarray):
+    """:func:`segmentation_boundary` plus the label pair ``(lo, hi)`` of every segment.
+
+    Same edges in the same order as :func:`segmentation_boundary`; an edge
+    where three or more labels meet gets its smallest and largest label.
+    """
+    verts, faces, _ = weld_vertices(mesh.vertices, mesh.faces)
+    edges, edge_of = _edge_faces(faces)
+    flat_edge = edge_of.reshape(-1)
+    flat_label = np.repeat(np.asarray(labels, dtype=np.int64), 3)
+    lo = np.full(len(edges), np.iinfo(np.int64).max)
+    hi = np.full(len(edges), np.iinfo(np.int64).min)
+    np.minimum.at(lo, flat_edge, flat_label)
+    np.maximum.at(hi, flat_edge, flat_label)
+    chosen = lo != hi
+    return verts[edges[chosen]].reshape(-1, 2, 3), np.stack([lo[chosen], hi[chosen]], axis=1)
+
+
+def _voxel_centres(idx: np.ndarray, resolution: int) -> np.ndarray:
+    return (np.asarray(idx, dtype=np.float64) + 0.5) / resolution - 0.5
+
+
+def _link_close(comp: np.ndarray, n_comp: int, centres: np.ndarray, link: float) -> np.ndarray:
+    """Merge components (ids ``comp``) whose voxel centres come closer than ``link``.
+
+    Returns new ids ``0..m-1``, numbered in order of each group's lowest old id.
+    """
+    parent = np.arange(n_comp)
+
+    def root(i):
+        while parent[i] != i:
+            i = parent[i]
+        return i
+
+    trees = [cKDTree(centres[comp == i]) for i in range(n_comp)]
+    for i in range(n_comp):
+        for j in range(i + 1, n_comp):
+            ri, rj = root(i), root(j)
+            if ri != rj and np.isfinite(trees[i].query(centres[comp == j], distance_upper_bound=link)[0]).any():
+                parent[max(ri, rj)] = min(ri, rj)
+    roots = np.array([root(i) for i in range(n_comp)])
+    return np.unique(roots, return_inverse=True)[1].reshape(-1)[comp]
+
+
+def _split_joints(seed_vox: np.ndarray, segments: np.ndarray, pairs: np.ndarray,
+                  resolution: int, n_labels: int, link: float):
+    """Split the joint (seed) voxels into separate joints.
+
+    Each seed voxel takes the label pair of the boundary segment nearest to
+    its centre; the voxels of one label pair are then split into connected
+    components (26-neighbourhood), and components of one pair whose voxel
+    centres come closer than ``link`` (tau) are one joint (the cuts on the
+    outer and inner wall of a mug, where a handle end pierces it).
+    Components with fewer than
+    ``_MIN_JOINT_FRACTION`` (2 %) of the largest component's voxels are
+    fragments: they join the joint holding most of their nearest other seed
+    voxels.  Joints are numbered by label pair, then in raster order of the
+    components (deterministic).
+
+    Each boundary segment then belongs to the joint of the nearest seed
+    voxel of its own label pair (of any pair if its pair has none).
+
+    Returns ``seed_joint`` (K0,) int64, ``joint_pairs`` (J, 2) int64 and the
+    boundary as points at most half a voxel apart, ``chain`` (M, 3), with
+    the joint of each, ``chain_joint`` (M,) int64.
+    """
+    h = 1.0 / resolution
+    a, b = segments[:, 0], segments[:, 1]
+    count = np.maximum(np.ceil(np.linalg.norm(b - a, axis=1) / (0.5 * h)).astype(np.int64), 1) + 1
+    seg = np.repeat(np.arange(len(a)), count)
+    t = (np.arange(len(seg)) - np.repeat(np.cumsum(count) - count, count)) / (count[seg] - 1)
+    chain = a[seg] + t[:, None] * (b - a)[seg]
+    centres = _voxel_centres(seed_vox, resolution)
+    _, nearest = cKDTree(chain).query(centres)
+    pair = pairs[seg[nearest]]
+    code = pair[:, 0] * n_labels + pair[:, 1]
+    seed_joint = np.full(len(seed_vox), -1, dtype=np.int64)
+    joint_pairs = []
+    for c in np.unique(code):
+        sel = np.flatnonzero(code == c)
+        vox = seed_vox[sel].astype(np.int64)
+        lo = vox.min(axis=0)
+        grid = np.zeros(vox.max(axis=0) - lo + 1, dtype=bool)
+        grid[tuple((vox - lo).T)] = True
+        comp, n_comp = _label_components(grid, structure=np.ones((3, 3, 3), dtype=bool))
+        comp = comp[tuple((vox - lo).T)] - 1
+        comp = _link_close(comp, n_comp, centres[sel], link)
+        seed_joint[sel] = len(joint_pairs) + comp
+        joint_pairs.extend([divmod(int(c), n_labels)] * (int(comp.max()) + 1))
+    joint_pairs = np.asarray(joint_pairs, dtype=np.int64).reshape(-1, 2)
+    # fragments (a few voxels where a third label's edge is nearest, near a
+    # corner where parts meet) join the joint their voxels lie nearest to
+    size = np.bincount(seed_joint, minlength=len(joint_pairs))
+    small = size < _MIN_JOINT_FRACTION * size.max()
+    if small.any() and not small.all():
+        big = ~small[seed_joint]
+        frag = np.flatnonzero(~big)
+        _, near = cKDTree(seed_vox[big]).query(seed_vox[frag])
+        target = seed_joint[big][near]
+        for j in np.flatnonzero(small):
+            votes = np.bincount(target[seed_joint[frag] == j], minlength=len(joint_pairs))
+            seed_joint[frag[seed_joint[frag] == j]] = int(votes.argmax())    # ties: lowest id
+        keep = np.flatnonzero(~small)
+        renumber = np.full(len(joint_pairs), -1, dtype=np.int64)
+        renumber[keep] = np.arange(len(keep))
+        seed_joint, joint_pairs = renumber[seed_joint], joint_pairs[keep]
+    seg_code = pairs[:, 0] * n_labels + pairs[:, 1]
+    mid = 0.5 * (a + b)
+    seg_joint = np.empty(len(segments), dtype=np.int64)
+    for c in np.unique(seg_code):
+        sel = np.flatnonzero(seg_code == c)
+        own = np.flatnonzero(code == c)
+        if len(own) == 0:
+            own = np.arange(len(seed_vox))
+        _, near = cKDTree(centres[own]).query(mid[sel])
+        seg_joint[sel] = seed_joint[own[near]]
+    return seed_joint, joint_pairs, chain, seg_joint[seg]
+
+
+def _equal_shares(total: int, parts: int) -> np.ndarray:
+    """``total`` split into ``parts`` integers differing by at most one (larger ones first)."""
+    share = np.full(parts, total // parts, dtype=np.int64)
+    share[: total % parts] += 1
+    return share
+
+
+def _match_points_balanced(surf, boundary: _Boundary, tau: float, chain: np.ndarray,
+                           chain_joint: np.ndarray, n_joints: int):
+    """Like :func:`_match_points`, but ``N_MATCH / J`` points for each joint.
+
+    Joint ``j`` takes the eroded samples (exact boundary distance >= tau) nearest
+    to *its own* part of the boundary (``chain`` points of joint ``j``; half a
+    voxel apart, so the ranking is within a quarter voxel of exact), among
+    those no earlier joint took.  Returns indices, exact distances to the
+    whole boundary and joints, sorted by that distance (ties by index).
+    """
+    pts = surf.points
+    lower, upper = boundary.bounds(pts)
+    eroded = lower >= tau
+    unsure = np.flatnonzero(~eroded & (upper >= tau))
+    eroded[unsure] = boundary_distance(pts[unsure], boundary.segments) >= tau
+    if eroded.sum() < N_MATCH:
+        raise ValueError(f"only {int(eroded.sum())} of {len(pts)} surface samples survive erosion "
+                         f"with tau={tau}; need {N_MATCH}: use a smaller tau")
+    free = eroded.copy()
+    share = _equal_shares(N_MATCH, n_joints)
+    picks, owners = [], []
+    for j in range(n_joints):
+        own = chain[chain_joint == j]
+        if len(own) == 0:             # a joint whose boundary went to others: rank by the seed voxels
+            own = chain
+        tree, lo, hi = cKDTree(own), own.min(axis=0), own.max(axis=0)
+        radius = tau + 0.02
+        while True:
+            cand = np.flatnonzero(free)
+            cand = cand[np.all((pts[cand] >= lo - radius) & (pts[cand] <= hi + radius), axis=1)]
+            dist = tree.query(pts[cand], distance_upper_bound=radius)[0]
+            ok = np.isfinite(dist)
+            if ok.sum() >= share[j] or radius > 2.0:      # 2 > the cube's diagonal: all of them
+                break
+            radius *= 2
+        cand, dist = cand[ok], dist[ok]
+        take = cand[np.lexsort((cand, dist))[: share[j]]]
+        free[take] = False
+        picks.append(take)
+        owners.append(np.full(len(take), j))
+    pick, owner = np.concatenate(picks), np.concatenate(owners)
+    dist = boundary_distance(pts[pick], boundary.segments)
+    order = np.lexsort((pick, dist))
+    return pick[order], dist[order], owner[order]
+
+
 # ------------------------------------------------------------- checks
 def _check_count(value, name: str, minimum: int) -> int:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
@@ -389,7 +592,7 @@ def _fill(draw, count: int, what: str) -> np.ndarray:
 
 # ------------------------------------------------------------- main
 def joint_focused_samples(mesh, face_labels, part_names, *, n: int = 16384, resolution: int = 256,
-                          tau: float = 0.05, seed: int = 0) -> JointSamples:
+                          tau: float = 0.05, seed: int = 0, balance: str = "none") -> JointSamples:
     """Occupancy samples concentrated around the joints of a part-labelled shape.
 
     Parameters
@@ -407,6 +610,16 @@ def joint_focused_samples(mesh, face_labels, part_names, *, n: int = 16384, reso
     tau : float
         Joint radius as a fraction of the bbox diagonal (0.05 for chairs and mugs).
     seed : int
+    balance : {"none", "joints"}, default "none"
+        How group 0 (the joint-volume samples) is spread.  ``"none"``: over
+        the whole joint volume, so big joints get most samples (the paper's
+        scheme; bit for bit the samples of sampling version 1.0).
+        ``"joints"``: the joint volume is split into separate joints and each
+        gets an equal share of group 0 (``round(0.8 n) / J``, half near the
+        surface, half uniform in that joint's volume), and an equal share of
+        the 1024 match points.  The 80/10/10 mix is unchanged; the extra
+        arrays ``sample_joint``, ``match_joint``, ``seed_joint`` and
+        ``joint_pairs`` are filled in.
 
     Returns
     -------
@@ -431,8 +644,31 @@ def joint_focused_samples(mesh, face_labels, part_names, *, n: int = 16384, reso
       uniformly; the two differ only for voxels the surface grazes).
     * Points are jittered uniformly inside their voxel.  Group 1 and 2 keep
       only points outside the shape and outside the joint volume (rejection).
+    * A *joint* (``balance="joints"``): each seed voxel takes the label
+      pair of the segmentation-boundary edge nearest to its centre (e.g.
+      seat/leg, seat/back, back/arm); the seed voxels of one pair are split
+      into connected components (26-neighbourhood); components of one pair
+      closer than ``tau`` to each other are one joint (the cuts on the
+      outer and inner wall of a mug where a handle end goes through it: 0.02
+      to 0.044 apart in 14 mugs, while separate handle ends were at least
+      0.051 apart and the leg tops of 20 chairs at least 0.07).  So the four leg tops
+      of a chair are four joints (the seat/leg voxels of different legs do
+      not touch) and are kept apart from the back's joints even where the
+      dilated volumes merge (the rear legs next to a slab back).
+      Components with fewer than 2 % of the largest component's seed voxels
+      (a few voxels near a corner where three parts meet) are merged into
+      the joint nearest to them.  A joint's
+      volume is the 5-step dilation of its own seed voxels; volumes of
+      neighbouring joints may overlap, and a point in an overlap belongs to
+      the joint it was drawn for.  Every boundary edge belongs to the joint
+      of the nearest seed voxel of its label pair; joint ``j`` gets the
+      ``1024 / J`` eroded samples nearest to its own edges (among those no
+      joint before it took), so a small joint next to a big one still gets
+      its share.
     * Deterministic for a given ``seed``.  About 0.5 s of one CPU core per
       chair or mug at ``resolution=256`` (1.1 s for the slowest of 24 seen).
+      ``balance="joints"`` costs about 0.1 s more (20 held-out classic chairs:
+      mean 0.68 s against 0.58 s, on a loaded machine).
 
     Examples
     --------
@@ -447,6 +683,8 @@ def joint_focused_samples(mesh, face_labels, part_names, *, n: int = 16384, reso
     labels = check_labels(face_labels, len(mesh.faces), part_names)
     tau = check_tau(tau)
     seed = check_seed(seed)
+    if not isinstance(balance, str) or balance not in BALANCE_MODES:
+        raise ValueError(f"balance must be one of {list(BALANCE_MODES)}, got {balance!r}")
     n = _check_count(n, "n", 10)
     resolution = _check_count(resolution, "resolution", 8)
     if resolution > 1024:
@@ -477,6 +715,12 @@ def joint_focused_samples(mesh, face_labels, part_names, *, n: int = 16384, reso
     seed_vox = np.stack(np.unravel_index(key, (resolution,) * 3), axis=1)
     volume = _dilate(seed_vox, resolution, DILATION_STEPS)
     joint_vox = volume.voxels()
+    balanced = balance == "joints"
+    if balanced:
+        segments_b, pairs = _boundary_pairs(mesh, labels)
+        seed_joint, joint_pairs, chain, chain_joint = _split_joints(
+            seed_vox, segments_b, pairs, resolution, len(part_names), link=tau)
+        n_joints = len(joint_pairs)
 
     # Random surface samples: their voxels are the "surface voxels"; the
     # eroded ones nearest the boundary become the match points.
@@ -486,10 +730,25 @@ def joint_focused_samples(mesh, face_labels, part_names, *, n: int = 16384, reso
 
     # 4. the three groups
     n0, n1, n2 = group_sizes(n)
-    n0a = n0 // 2
-    near = surf_vox[surf_in_jv] if surf_in_jv.any() else seed_vox    # seed voxels hold surface too
-    g0a = _jitter(near[rng.integers(len(near), size=n0a)], resolution, rng)
-    g0b = _jitter(joint_vox[rng.integers(len(joint_vox), size=n0 - n0a)], resolution, rng)
+    if not balanced:
+        n0a = n0 // 2
+        near = surf_vox[surf_in_jv] if surf_in_jv.any() else seed_vox    # seed voxels hold surface too
+        g0a = _jitter(near[rng.integers(len(near), size=n0a)], resolution, rng)
+        g0b = _jitter(joint_vox[rng.integers(len(joint_vox), size=n0 - n0a)], resolution, rng)
+        g0 = [g0a, g0b]
+    else:
+        share = _equal_shares(n0, n_joints)
+        g0 = []
+        for j in range(n_joints):
+            own_seeds = seed_vox[seed_joint == j]
+            own = _dilate(own_seeds, resolution, DILATION_STEPS)       # inside the joint volume
+            own_vox = own.voxels()
+            in_own = own.contains(surf_vox)
+            near = surf_vox[in_own] if in_own.any() else own_seeds
+            a = int(share[j]) // 2
+            g0.append(_jitter(near[rng.integers(len(near), size=a)], resolution, rng))
+            g0.append(_jitter(own_vox[rng.integers(len(own_vox), size=int(share[j]) - a)],
+                              resolution, rng))
 
     far = surf_vox[~surf_in_jv]
     if len(far) == 0:
@@ -508,14 +767,24 @@ def joint_focused_samples(mesh, face_labels, part_names, *, n: int = 16384, reso
     g1 = _fill(draw_near_surface, n1, "near-surface")
     g2 = _fill(draw_random, n2, "random outside")
 
-    points = np.concatenate([g0a, g0b, g1, g2])
+    points = np.concatenate(g0 + [g1, g2])
     group = np.repeat(np.array([0, 1, 2], dtype=np.int8), [n0, n1, n2])
     occupancy = np.zeros(n, dtype=np.uint8)
     occupancy[:n0] = inside(points[:n0])                  # groups 1 and 2 are outside by construction
     order = rng.permutation(n)
 
     # match points: eroded surface samples nearest to the joint
-    pick, match_dist = _match_points(surf, boundary, tau)
+    extra = {}
+    if not balanced:
+        pick, match_dist = _match_points(surf, boundary, tau)
+    else:
+        pick, match_dist, match_joint = _match_points_balanced(
+            surf, boundary, tau, chain, chain_joint, n_joints)
+        sample_joint = np.concatenate([np.repeat(np.arange(n_joints), share),
+                                       np.full(n1 + n2, -1)]).astype(np.int16)
+        extra = dict(balance=balance, sample_joint=sample_joint[order],
+                     match_joint=match_joint.astype(np.int16), seed_joint=seed_joint.astype(np.int16),
+                     joint_pairs=joint_pairs)
     normals = surf.normals[pick]
     if mesh.volume < 0:                                   # inward-wound mesh: flip to outward
         normals = -normals
@@ -525,4 +794,4 @@ def joint_focused_samples(mesh, face_labels, part_names, *, n: int = 16384, reso
         match_points=surf.points[pick].astype(np.float32), match_normals=normals.astype(np.float32),
         match_distance=match_dist.astype(np.float32), match_labels=surf.labels[pick].astype(np.int64),
         joint_voxels=joint_vox.astype(np.int16),
-        seed_voxels=seed_vox.astype(np.int16), resolution=resolution, voxel_size=h, tau=tau)
+        seed_voxels=seed_vox.astype(np.int16), resolution=resolution, voxel_size=h, tau=tau, **extra)

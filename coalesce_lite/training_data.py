@@ -38,6 +38,8 @@ REPEAT_BARS = 4
 N_TARGET = 2048
 _PART_KEYS = ("part_points", "part_normals", "present")
 _JOINT_KEYS = _PART_KEYS + ("sample_points", "sample_occupancy", "match_points", "match_normals")
+# stored only by datasets built with balance="joints" (extras_config["balance"])
+_BALANCE_KEYS = ("sample_joint", "match_joint")
 _NEEDED_CONFIG = ("n_points", "n_samples", "tau")
 
 
@@ -242,6 +244,11 @@ class JointData(torch.utils.data.Dataset):
         Joint-focused occupancy queries and their 0/1 targets.
     ``match_points`` (M,3) float32, ``match_normals`` (M,3) float32
         Surface points near the joints for L_match.
+    ``sample_joint`` (Q,) int64, ``match_joint`` (M,) int64
+        Only for datasets built with ``balance="joints"``
+        (:func:`coalesce_lite.data.build_training_dataset`): the joint of each
+        query (-1 outside the joint volume) and of each match point; the same
+        subset as ``sample_points``.  :attr:`has_joints` says whether they are there.
     ``target_points`` (P,N_TARGET,3) float32
         Only with ``targets=True``.
     ``index`` int64
@@ -261,6 +268,9 @@ class JointData(torch.utils.data.Dataset):
         self.items = _items(self.dataset, split, repeat_bars)
         self.part_names = list(data_gen.PART_NAMES[self.dataset.category])
         self.n_stored = int(self.dataset.config["extras_config"]["n_samples"])
+        #: whether items carry ``sample_joint`` and ``match_joint``
+        self.has_joints = self.dataset.config["extras_config"].get("balance", "none") != "none"
+        self._keys = _JOINT_KEYS + (_BALANCE_KEYS if self.has_joints else ())
         self.seed = check_seed(seed)
         self.targets = bool(targets)
         self.epoch = 0
@@ -296,12 +306,14 @@ class JointData(torch.utils.data.Dataset):
 
     def __getitem__(self, k: int) -> dict:
         i = self.items[k]
-        a = _read(self.dataset.paths[i], _JOINT_KEYS, self.dataset.config_hash)
+        a = _read(self.dataset.paths[i], self._keys, self.dataset.config_hash)
         points, occupancy = a["sample_points"], a["sample_occupancy"]
+        joint = a.get("sample_joint")
         if self.n_queries < len(points):
             rng = np.random.default_rng([self.seed, self.epoch, k])
             pick = rng.choice(len(points), size=self.n_queries, replace=False)
             points, occupancy = points[pick], occupancy[pick]
+            joint = None if joint is None else joint[pick]
         present = a["present"].astype(bool)
         item = {
             "part_points": torch.from_numpy(a["part_points"].astype(np.float32)),
@@ -313,6 +325,9 @@ class JointData(torch.utils.data.Dataset):
             "match_normals": torch.from_numpy(a["match_normals"].astype(np.float32)),
             "index": torch.tensor(i, dtype=torch.int64),
         }
+        if self.has_joints:
+            item["sample_joint"] = torch.from_numpy(joint.astype(np.int64))
+            item["match_joint"] = torch.from_numpy(a["match_joint"].astype(np.int64))
         if self.targets:
             item["target_points"] = torch.from_numpy(self._targets(i, present))
         return item

@@ -475,3 +475,59 @@ def test_training_dataset_mixes_families_and_refuses_unknown_ones(tmp_path):
     assert main(["data", "build", "--category", "mug", "--count", "2", "--out", str(tmp_path / "bad"),
                  "--samples", "256", "--resolution", "32", "--families", "classic,teapot"]) == 2
     assert not (tmp_path / "bad" / "shape_00000.npz").exists()
+
+
+# ----------------------------------------------------------------------------- balance="joints"
+
+def test_default_balance_keeps_extras_config_and_hash():
+    from coalesce_lite import erosion, sampling
+    from coalesce_lite.data import _version, training_extras
+    _, plain = training_extras(0.05, 512, 32)
+    _, named = training_extras(0.05, 512, 32, balance="none")
+    # exactly the keys (and so the hash) of the datasets built before balance= existed
+    before = {"tau": 0.05, "n_samples": 512, "resolution": 32, "n_points": 2048, "n_local": 512,
+              "n_surface": 16384, "erosion_version": _version(erosion),
+              "sampling_version": _version(sampling)}
+    assert plain == named == before
+    assert config_hash({"extras_config": plain}) == config_hash({"extras_config": before})
+    _, joints = training_extras(0.05, 512, 32, balance="joints")
+    assert joints == {**before, "balance": "joints"}
+    with pytest.raises(ValueError, match=r"balance must be one of \['none', 'joints'\]"):
+        training_extras(0.05, 512, 32, balance="legs")
+
+
+def test_balanced_training_dataset_and_joint_data(tmp_path):
+    from coalesce_lite.data import build_training_dataset
+    from coalesce_lite.training_data import JointData
+    with pytest.raises(ValueError, match="balance must be one of"):
+        build_training_dataset("mug", 1, tmp_path / "bad", balance="yes", progress=False)
+    assert not (tmp_path / "bad").exists()
+    ds = build_training_dataset("mug", 1, tmp_path / "j", n_samples=512, resolution=32,
+                                progress=False, balance="joints")
+    assert ds.config["extras_config"]["balance"] == "joints"
+    plain = build_training_dataset("mug", 1, tmp_path / "p", n_samples=512, resolution=32,
+                                   progress=False)
+    assert plain.config_hash != ds.config_hash and "balance" not in plain.config["extras_config"]
+    d, p = ds.load(0), plain.load(0)
+    assert "sample_joint" not in p and "match_joint" not in p and "joint_pairs" not in p
+    assert d["sample_joint"].dtype == np.int16 and d["sample_joint"].shape == (512,)
+    assert d["match_joint"].dtype == np.int16 and d["match_joint"].shape == (1024,)
+    assert d["joint_pairs"].shape[1] == 2 and d["joint_pairs"].dtype == np.int64
+    assert np.array_equal(d["sample_joint"] < 0, d["sample_group"] > 0)
+    J = len(d["joint_pairs"])
+    assert d["sample_joint"].max() == J - 1 and d["match_joint"].max() == J - 1
+    # JointData exposes the joints when stored, with the same query subset
+    full = JointData(ds)[0]
+    assert full["sample_joint"].dtype == torch_long() and full["match_joint"].shape == (1024,)
+    np.testing.assert_array_equal(full["sample_joint"].numpy(), d["sample_joint"])
+    sub = JointData(ds, n_queries=100)
+    item = sub[0]
+    rows = {tuple(r): j for r, j in zip(d["sample_points"].tolist(), d["sample_joint"].tolist())}
+    assert [rows[tuple(r)] for r in item["sample_points"].tolist()] == item["sample_joint"].tolist()
+    assert sub.has_joints and not JointData(plain).has_joints
+    assert "sample_joint" not in JointData(plain)[0]        # datasets without it still load
+
+
+def torch_long():
+    import torch
+    return torch.int64

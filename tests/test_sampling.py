@@ -191,3 +191,144 @@ def test_errors():
         joint_focused_samples(mesh, labels, names, resolution=64.0)
     with pytest.raises(ValueError, match="seed"):
         joint_focused_samples(mesh, labels, names, seed=-1)
+
+
+# ----------------------------------------------------------------- balance="joints"
+import hashlib  # noqa: E402
+
+_SAMPLE_FIELDS = ("points", "occupancy", "group", "match_points", "match_normals", "match_distance",
+                  "match_labels", "joint_voxels", "seed_voxels")
+# sha256 (first 32 hex digits) of the committed (sampling 1.0) samples, n=2000, resolution=64,
+# seed=3, recorded before balance= existed (under .ci/cpu.env)
+_HEAD_DIGESTS = {("chair", 2): "e3e81549908a65ea8ba3f039774d3339",
+                 ("mug", 1): "b6d8a7be9ceaffa66c7130d811307e83"}
+
+
+def _digest(s):
+    h = hashlib.sha256()
+    for f in _SAMPLE_FIELDS:
+        x = np.ascontiguousarray(getattr(s, f))
+        h.update(f.encode()); h.update(str(x.dtype).encode()); h.update(x.tobytes())
+    return h.hexdigest()[:32]
+
+
+@pytest.mark.parametrize("key", sorted(_HEAD_DIGESTS))
+def test_default_balance_is_bit_identical_to_before(key):
+    shape = data_gen.generate(*key)
+    args = (shape.mesh, shape.face_labels, shape.part_names)
+    plain = joint_focused_samples(*args, n=2000, resolution=64, seed=3)
+    named = joint_focused_samples(*args, n=2000, resolution=64, seed=3, balance="none")
+    assert _digest(plain) == _digest(named) == _HEAD_DIGESTS[key]
+    assert plain.balance == "none" and plain.sample_joint is None and plain.match_joint is None
+    assert plain.joint_pairs is None and plain.n_joints is None
+
+
+@pytest.fixture(scope="module")
+def four_legs():
+    """Chair 44: straight legs, slab back, no arms; default and balanced samples."""
+    shape = data_gen.generate("chair", 44)
+    args = (shape.mesh, shape.face_labels, shape.part_names)
+    start = time.process_time()
+    bal = joint_focused_samples(*args, seed=44, balance="joints")
+    seconds = time.process_time() - start
+    return shape, joint_focused_samples(*args, seed=44), bal, seconds
+
+
+def _attribute(s_bal, points):
+    """Joint of each point: that of its nearest seed voxel (independent of how it was drawn)."""
+    from scipy.spatial import cKDTree
+    centres = (s_bal.seed_voxels + 0.5) / s_bal.resolution - 0.5
+    return s_bal.seed_joint[cKDTree(centres).query(points.astype(np.float64))[1]]
+
+
+def test_balance_gives_every_leg_its_share(four_legs):
+    shape, plain, bal, _ = four_legs
+    names = shape.part_names
+    pairs = [(names[a], names[b]) for a, b in bal.joint_pairs]
+    assert pairs == [("back", "seat")] + [("seat", "leg")] * 4
+    n0 = bal.group_counts()[0]
+    assert bal.group_counts() == plain.group_counts() == (13107, 1638, 1639)   # the mix is kept
+    # by construction: exactly n0 / J drawn for each joint, -1 exactly for groups 1 and 2
+    assert bal.sample_joint.dtype == np.int16
+    assert np.array_equal(bal.sample_joint < 0, bal.group > 0)
+    counts = np.bincount(bal.sample_joint[bal.sample_joint >= 0], minlength=5)
+    assert counts.max() - counts.min() <= 1 and counts.sum() == n0
+    # attributed independently (nearest seed voxel): every leg gets at least 60 % of an
+    # equal share (measured 0.73, the rear legs share their volume with the back), where
+    # the default sampling gave the smallest leg 0.36 of it
+    legs = np.flatnonzero(bal.joint_pairs[:, 1] == names.index("leg"))
+    share = n0 / bal.n_joints
+    after = np.bincount(_attribute(bal, bal.points[bal.group == 0]), minlength=5)[legs]
+    before = np.bincount(_attribute(bal, plain.points[plain.group == 0]), minlength=5)[legs]
+    assert after.min() >= 0.6 * share and after.min() > 1.5 * before.min()
+    # each joint's points lie in its own dilated seed voxels
+    for j in range(bal.n_joints):
+        seeds = bal.seed_voxels[bal.seed_joint == j].astype(int)
+        vox = bal.voxel_index(bal.points[bal.sample_joint == j])
+        assert np.all(vox >= seeds.min(axis=0) - 5) and np.all(vox <= seeds.max(axis=0) + 5)
+    # and the samples stay valid: groups 1 and 2 outside, group 0 inside the joint volume
+    assert bal.in_joint_volume(bal.points[bal.group == 0]).all()
+    assert not bal.in_joint_volume(bal.points[bal.group > 0]).any()
+    assert np.all(bal.occupancy[bal.group > 0] == 0)
+    truth = shape.contains(bal.points[:3000].astype(np.float64))
+    assert np.array_equal(bal.occupancy[:3000].astype(bool), truth)
+    assert np.array_equal(bal.joint_voxels, plain.joint_voxels)          # same joint volume
+
+
+def test_balanced_match_points(four_legs):
+    shape, plain, bal, _ = four_legs
+    counts = np.bincount(bal.match_joint, minlength=bal.n_joints)
+    assert counts.max() - counts.min() <= 1 and counts.sum() == 1024
+    seg = segmentation_boundary(shape.mesh, shape.face_labels)
+    dist = boundary_distance(bal.match_points.astype(np.float64), seg)
+    assert dist.min() >= bal.tau - 1e-6                                  # on the eroded parts
+    np.testing.assert_allclose(dist, bal.match_distance, atol=1e-6)
+    assert np.all(np.diff(bal.match_distance) >= 0)
+    # each joint's points are near its own cut: within the joint's seed voxels' box + 2 tau
+    for j in range(bal.n_joints):
+        box = (bal.seed_voxels[bal.seed_joint == j] + 0.5) / 256 - 0.5
+        p = bal.match_points[bal.match_joint == j]
+        assert np.all(p >= box.min(axis=0) - 2 * bal.tau) and np.all(p <= box.max(axis=0) + 2 * bal.tau)
+    assert bal.match_distance[-1] < bal.tau + 0.03     # measured tau + 0.005 (chair 44)
+
+
+def test_balance_time(four_legs):
+    *_, seconds = four_legs
+    assert seconds < 4.0        # measured 0.4-0.6 s CPU (default 0.2-0.4 s) for chair 44
+
+
+@pytest.mark.parametrize("category,seed,expected", [
+    ("mug", 0, [("body", "handle")] * 2),     # loop handle: two ends (each cut on both walls)
+    ("mug", 6, [("body", "handle")] * 2),     # square handle
+    ("chair", 44, [("back", "seat")] + [("seat", "leg")] * 4),           # slab back, no arms
+    ("chair", 54, [("back", "seat")] * 2 + [("seat", "leg")] * 4),       # frame back: 2 posts
+    ("chair", 4, [("back", "seat")] * 2 + [("back", "arm")] * 2 + [("seat", "leg")] * 4
+     + [("seat", "arm")] * 2),                                             # post arms, sled legs
+])
+def test_joint_count_is_plausible(category, seed, expected):
+    shape = data_gen.generate(category, seed)
+    s = joint_focused_samples(shape.mesh, shape.face_labels, shape.part_names, n=500,
+                              balance="joints")
+    names = shape.part_names
+    assert [(names[a], names[b]) for a, b in s.joint_pairs] == expected
+    assert s.n_joints == len(expected) and s.seed_joint.shape == (len(s.seed_voxels),)
+    assert set(np.unique(s.seed_joint)) == set(range(s.n_joints))    # fragments merged away
+    # the joints partition the seed voxels into pieces far apart for the same pair
+    sizes = np.bincount(s.seed_joint)
+    assert sizes.min() >= 0.02 * sizes.max()
+
+
+def test_balance_deterministic_and_errors():
+    shape = data_gen.generate("mug", 1)
+    args = (shape.mesh, shape.face_labels, shape.part_names)
+    a = joint_focused_samples(*args, n=2000, resolution=64, seed=3, balance="joints")
+    b = joint_focused_samples(*args, n=2000, resolution=64, seed=3, balance="joints")
+    c = joint_focused_samples(*args, n=2000, resolution=64, seed=4, balance="joints")
+    for field in _SAMPLE_FIELDS + ("sample_joint", "match_joint", "seed_joint", "joint_pairs"):
+        assert np.array_equal(getattr(a, field), getattr(b, field)), field
+    assert not np.array_equal(a.points, c.points)
+    assert np.array_equal(a.seed_joint, c.seed_joint)        # the joints do not depend on the seed
+    assert a.group_counts() == (1600, 200, 200)
+    for bad in ("legs", "None", None, 1, ["joints"]):
+        with pytest.raises(ValueError, match=r"balance must be one of \['none', 'joints'\]"):
+            joint_focused_samples(*args, n=100, resolution=32, balance=bad)
