@@ -26,6 +26,10 @@ key                    meaning
 ``resume``             optimizer state and other modules' weights for resuming
 ``frame``              joints: the network's frame, filled in from the model
                        (``"object"`` is assumed where it is missing)
+``decoder``            joints: the decoder kind, ``"imnet"`` or ``"local"``
+                       (:data:`DECODERS`), filled in from the model
+                       (``"imnet"`` is assumed where it is missing: every
+                       checkpoint written before the local decoder existed)
 =====================  =========================================================
 
 Only ``kind``, ``category``, ``part_names`` and ``config`` are required.
@@ -48,12 +52,14 @@ import torch
 from data_gen.io import atomic_write
 
 __all__ = ["CheckpointError", "save_checkpoint", "load_checkpoint", "read_checkpoint",
-           "make_model", "check_device", "FORMAT", "FORMAT_VERSION", "KINDS", "CONFIGS"]
+           "make_model", "check_device", "FORMAT", "FORMAT_VERSION", "KINDS", "CONFIGS", "DECODERS"]
 
 FORMAT = "coalesce_lite-checkpoint"
 FORMAT_VERSION = 1
 KINDS = ("alignment", "joints")
 CONFIGS = ("lite", "paper")
+#: Decoder kinds of joint networks (``coalesce_lite.nn.joint.DECODERS``); metadata key ``decoder``.
+DECODERS = ("imnet", "local")
 REQUIRED = ("kind", "category", "part_names", "config")
 _PLAIN = (str, int, float, bool, type(None))
 
@@ -105,6 +111,8 @@ def _check_metadata(metadata) -> dict:
     names = metadata["part_names"]
     if not isinstance(names, (list, tuple)) or not names or not all(isinstance(n, str) for n in names):
         raise ValueError(f"metadata part_names must be a non-empty list of str, got {names!r}")
+    if "decoder" in metadata and metadata["decoder"] not in DECODERS:
+        raise ValueError(f"metadata decoder must be one of {list(DECODERS)}, got {metadata['decoder']!r}")
     _check_plain(metadata, "metadata")
     return metadata
 
@@ -144,6 +152,12 @@ def save_checkpoint(path, model, *, metadata) -> Path:
     metadata = dict(_check_metadata(metadata))
     if isinstance(getattr(model, "frame", None), str):       # joint networks: their coordinate frame
         metadata.setdefault("frame", model.frame)
+    if isinstance(getattr(model, "decoder_kind", None), str):  # joint networks: their decoder kind
+        metadata.setdefault("decoder", model.decoder_kind)
+        if metadata["decoder"] != model.decoder_kind:
+            raise ValueError(f"metadata decoder is {metadata['decoder']!r}, but the model has the "
+                             f"{model.decoder_kind!r} decoder")
+    metadata = _check_metadata(metadata)
     if "library_version" not in metadata:
         import coalesce_lite
         metadata["library_version"] = coalesce_lite.__version__
@@ -199,14 +213,15 @@ def read_checkpoint(path, *, kind=None, category=None, config=None, device="cpu"
     return payload["state_dict"], metadata
 
 
-def make_model(kind: str, part_names, config: str = "lite", frame: str = "joint"):
-    """A fresh network of ``kind`` (``"alignment"`` or ``"joints"``) for these parts (``frame``: joints only)."""
+def make_model(kind: str, part_names, config: str = "lite", frame: str = "joint", decoder: str = "imnet"):
+    """A fresh network of ``kind`` (``"alignment"`` or ``"joints"``) for these parts
+    (``frame`` and ``decoder``: joints only)."""
     if kind == "alignment":
         from .nn.alignment import AlignmentNet
         return AlignmentNet(list(part_names), config=config)
     if kind == "joints":
         from .nn.joint import JointSynthesisNet
-        return JointSynthesisNet(list(part_names), config=config, frame=frame)
+        return JointSynthesisNet(list(part_names), config=config, frame=frame, decoder=decoder)
     raise ValueError(f"kind must be one of {list(KINDS)}, got {kind!r}")
 
 
@@ -251,7 +266,7 @@ def load_checkpoint(path, *, kind=None, category=None, config=None, device="cpu"
     except ValueError as err:
         raise CheckpointError(f"checkpoint {str(path)!r} has invalid metadata: {err}") from None
     model = make_model(metadata["kind"], metadata["part_names"], metadata["config"],
-                       frame=metadata.get("frame", "object"))
+                       frame=metadata.get("frame", "object"), decoder=metadata.get("decoder", "imnet"))
     try:
         model.load_state_dict(state)
     except RuntimeError as err:

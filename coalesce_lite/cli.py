@@ -4,7 +4,7 @@
     coalesce-lite data build --category chair --count N --out DIR
     coalesce-lite data derive --baseline uneroded|whole --from DIR --out DIR2
     coalesce-lite train alignment|joints --category chair --data DIR [--epochs ...] [--out PATH]
-                                         [--frame joint|object] [--alpha A]
+                                         [--frame joint|object] [--alpha A] [--decoder imnet|local]
     coalesce-lite evaluate alignment|joints --data DIR [--model PATH] [--out FILE.json]
     coalesce-lite evaluate --category chair|mug --protocol gt|sine|jitter|mixed [--count N]
                            [--no-baselines]
@@ -87,6 +87,9 @@ def _parser() -> argparse.ArgumentParser:
     train.add_argument("--alpha", type=float, default=None,
                        help="joints: weight of L_match in stage iii (default: 0.2; 0 for the "
                             "entire-shape baseline)")
+    train.add_argument("--decoder", default="imnet", choices=["imnet", "local"],
+                       help="joints: the decoder (default: %(default)s, the paper's IM-NET; local "
+                            "also sees features of the part points near each query)")
     train.add_argument("--seed", type=int, default=0, help="(default: %(default)s)")
     train.add_argument("--device", default="cpu", help="torch device (default: %(default)s)")
     train.add_argument("--threads", type=int, default=1,
@@ -304,8 +307,9 @@ def _train(args) -> int:
         if args.kind == "alignment":
             if args.epochs is not None and len(args.epochs) != 1:
                 raise ValueError(f"--epochs takes one count for alignment, got {args.epochs}")
-            if args.queries is not None or args.alpha is not None or args.frame != "joint":
-                raise ValueError("--queries, --alpha and --frame apply to joints only")
+            if (args.queries is not None or args.alpha is not None or args.frame != "joint"
+                    or args.decoder != "imnet"):
+                raise ValueError("--queries, --alpha, --frame and --decoder apply to joints only")
             epochs = args.epochs[0] if args.epochs else train.DEFAULT_ALIGNMENT_EPOCHS
             run = train.train_alignment(dataset, epochs=epochs, **common)
         else:
@@ -316,7 +320,7 @@ def _train(args) -> int:
             queries = args.queries if args.queries is not None else train.DEFAULT_QUERIES
             alpha = args.alpha if args.alpha is not None else train.losses.ALPHA
             run = train.train_joints(dataset, epochs=epochs, queries=queries, frame=args.frame,
-                                     alpha=alpha, **common)
+                                     alpha=alpha, decoder=args.decoder, **common)
     except KeyboardInterrupt:
         if out.exists():
             print(f"coalesce-lite: interrupted; {out} holds the last finished epoch: add "

@@ -668,7 +668,7 @@ def _stage_optimizer(net, point_decoder, stage: int, lr: float):
 def train_joints(data, *, config="lite", epochs=DEFAULT_JOINT_EPOCHS, batch_size=4,
                  queries=DEFAULT_QUERIES, frame="joint", alpha=losses.ALPHA, seed=0, device="cpu",
                  out=None, resume=None, progress=True, repeat_bars=REPEAT_BARS,
-                 index_cache=True) -> TrainResult:
+                 index_cache=True, decoder="imnet") -> TrainResult:
     """Train the joint synthesis network in the paper's three stages.
 
     Parameters
@@ -690,6 +690,13 @@ def train_joints(data, *, config="lite", epochs=DEFAULT_JOINT_EPOCHS, batch_size
     alpha : float, default 0.2
         Weight of L_match in stage iii (paper: 0.2); 0 trains with L_mse alone
         (the entire-shape baseline of :mod:`coalesce_lite.baselines`).
+    decoder : {"imnet", "local"}, default "imnet"
+        The decoder kind (:class:`~coalesce_lite.nn.joint.JointSynthesisNet`):
+        the paper's IM-NET decoder, or the local decoder that also sees the
+        encoder-C centres near each query. Same three stages either way (in
+        stage ii the local decoder's point MLP trains with the decoder, the
+        encoders frozen); recorded in the checkpoint's ``decoder`` metadata,
+        and a resumed run must ask for the same kind.
     seed : int
     device : str or torch.device
     out : str or Path, optional
@@ -726,8 +733,10 @@ def train_joints(data, *, config="lite", epochs=DEFAULT_JOINT_EPOCHS, batch_size
     ['pretrain', 'pretrain', 'mse', 'mse', 'full', 'full']
     """
     from tqdm.auto import tqdm
-    from .nn.joint import JointSynthesisNet
+    from .nn.joint import DECODERS, JointSynthesisNet
     batch_size, seed, device = _check_common(config, batch_size, seed, device)
+    if not isinstance(decoder, str) or decoder not in DECODERS:
+        raise ValueError(f"decoder must be one of {list(DECODERS)}, got {decoder!r}")
     epochs = _joint_epochs(epochs)
     out = _out_path(out)
     dataset = open_training_dataset(data)
@@ -750,19 +759,25 @@ def train_joints(data, *, config="lite", epochs=DEFAULT_JOINT_EPOCHS, batch_size
 
     with _fork_rng(device), _index_memo(index_cache):
         torch.manual_seed(seed)
-        net = JointSynthesisNet(train_data.part_names, config=config, frame=frame).to(device)
+        net = JointSynthesisNet(train_data.part_names, config=config, frame=frame,
+                                decoder=decoder).to(device)
         point_decoder = make_point_decoder(net, config).to(device)
         history, start, opt_state = [], 0, None
         if resume is not None:
             state, meta = _resume_state(resume, "joints", dataset.category, config,
                                         dataset.config_hash, settings, device)
             start = int(meta["epoch"])
+            if meta.get("decoder", "imnet") != decoder:
+                raise CheckpointError(f"checkpoint {str(resume)!r} has the "
+                                      f"{meta.get('decoder', 'imnet')!r} decoder, this run asks "
+                                      f"for {decoder!r}; resume with the same decoder")
             _check_joint_resume(resume, start, meta["settings"]["epochs"], epochs)
             _load_weights(net, state, resume)
             _load_weights(point_decoder, meta["resume"]["point_decoder"], resume)
             history = list(meta.get("history", []))
             opt_state = (meta["resume"]["stage"], meta["resume"]["optimizer"])
-        log = _Log(out, dict(_metadata("joints", dataset, config, settings), frame=frame), history)
+        log = _Log(out, dict(_metadata("joints", dataset, config, settings), frame=frame,
+                             decoder=decoder), history)
 
         total = sum(epochs)
         bar = tqdm(range(start, total), desc=f"joints {dataset.category}", initial=start,

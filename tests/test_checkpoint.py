@@ -152,3 +152,58 @@ def test_device_argument(alignment_file):
         read_checkpoint(path, device="not-a-device")
     net, _ = load_checkpoint(path, device=torch.device("cpu"))
     assert net.device.type == "cpu"
+
+
+# ----------------------------------------------------------------------------- decoder kinds
+
+def test_local_decoder_round_trip_same_outputs(tmp_path):
+    net = JointSynthesisNet(MUG, "lite", decoder="local", seed=2)
+    path = save_checkpoint(tmp_path / "local.pt", net, metadata=_meta(kind="joints"))
+    loaded, meta = load_checkpoint(path, kind="joints")
+    assert meta["decoder"] == "local" and loaded.decoder_kind == "local" and meta["frame"] == "joint"
+    assert list(loaded.state_dict()) == list(net.state_dict())
+    points, normals, present = _parts(2)
+    queries = torch.rand(2, 300, 3) - 0.5
+    with torch.no_grad():
+        assert torch.equal(net(points, normals, present, queries), loaded(points, normals, present, queries))
+    # the same weights in an IM-NET network do not fit, so the kind must come from the metadata
+    payload = torch.load(path, weights_only=True)
+    payload["metadata"]["decoder"] = "imnet"
+    torch.save(payload, tmp_path / "mislabelled.pt")
+    with pytest.raises(CheckpointError, match="do not fit"):
+        load_checkpoint(tmp_path / "mislabelled.pt")
+
+
+def test_checkpoints_without_a_decoder_field_load_as_imnet(tmp_path):
+    net = JointSynthesisNet(MUG, "lite", seed=1)
+    path = save_checkpoint(tmp_path / "j.pt", net, metadata=_meta(kind="joints"))
+    payload = torch.load(path, weights_only=True)
+    assert payload["metadata"].pop("decoder") == "imnet"          # filled in from the model
+    torch.save(payload, tmp_path / "old.pt")                       # as written before the field
+    loaded, meta = load_checkpoint(tmp_path / "old.pt")
+    assert "decoder" not in meta and loaded.decoder_kind == "imnet"
+    points, normals, present = _parts(1)
+    queries = torch.rand(2, 100, 3) - 0.5
+    with torch.no_grad():
+        assert torch.equal(net(points, normals, present, queries), loaded(points, normals, present, queries))
+
+
+def test_bad_or_contradicting_decoder_metadata(tmp_path):
+    net = JointSynthesisNet(MUG, "lite", decoder="local", seed=0)
+    with pytest.raises(ValueError, match="metadata decoder is 'imnet', but the model has the 'local'"):
+        save_checkpoint(tmp_path / "a.pt", net, metadata=_meta(kind="joints", decoder="imnet"))
+    align = AlignmentNet(MUG, "lite", seed=0)
+    with pytest.raises(ValueError, match=r"decoder must be one of \['imnet', 'local'\]"):
+        save_checkpoint(tmp_path / "a.pt", align, metadata=_meta(decoder="conv"))
+    path = save_checkpoint(tmp_path / "b.pt", JointSynthesisNet(MUG, seed=0), metadata=_meta(kind="joints"))
+    payload = torch.load(path, weights_only=True)
+    payload["metadata"]["decoder"] = "conv"
+    torch.save(payload, tmp_path / "bad.pt")
+    with pytest.raises(CheckpointError, match="invalid metadata.*decoder must be one of"):
+        load_checkpoint(tmp_path / "bad.pt")
+
+
+def test_decoder_kinds_agree_with_the_network():
+    from coalesce_lite.checkpoint import DECODERS
+    from coalesce_lite.nn.joint import DECODERS as NETWORK_DECODERS
+    assert DECODERS == NETWORK_DECODERS

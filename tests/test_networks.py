@@ -310,3 +310,185 @@ def test_category_name_and_part_tuple_give_the_same_network():
     b = JointSynthesisNet("chair", seed=0)
     assert a.part_names == b.part_names == ("back", "seat", "leg", "arm") and a.category == "chair"
     assert all(torch.equal(p, q) for p, q in zip(a.parameters(), b.parameters()))
+
+
+# ----------------------------------------------------------------------------- the local decoder (beyond the paper)
+#
+# Measured (one torch thread, untrained lite networks):
+# * split vs plain decoding of the local decoder: max difference 9e-8 (chairs); allowed 1e-5.
+# * near/far: a query next to one of two balls 0.6 apart; moving the near ball's centres by 0.03
+#   changed the output by 0.0027 to 0.0064 (weight seeds 0-7), moving the far one by exactly 0
+#   (its attention weight exp(-36) underflows next to the near centres'). Asserted: near > 5e-4,
+#   far < near / 100. A query midway in a 0.1 gap between two balls (nearest centres 0.053 and
+#   0.054 away): moving either changed it by 2.5e-5 to 2.7e-3 (seeds 0-5); asserted > 1e-5.
+
+from coalesce_lite.nn.joint import DECODERS, LocalDecoder  # noqa: E402
+
+#: The last commit before the local decoder: its joint.py is the paper's network (decoder="imnet").
+PREVIOUS = "9866f3f4c6e7bdeea6fb66d815c9a3ee7bb34f4d"
+
+
+def _previous_joint_module():
+    """coalesce_lite/nn/joint.py as of PREVIOUS, imported as a module of coalesce_lite.nn."""
+    import importlib.util
+    import subprocess
+    from pathlib import Path
+    try:
+        src = subprocess.run(["git", "show", f"{PREVIOUS}:coalesce_lite/nn/joint.py"],
+                             cwd=Path(__file__).resolve().parents[1], capture_output=True,
+                             text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        pytest.skip(f"the git history with commit {PREVIOUS[:7]} is not available")
+    spec = importlib.util.spec_from_loader("coalesce_lite.nn._joint_previous", loader=None)
+    module = importlib.util.module_from_spec(spec)
+    module.__package__ = "coalesce_lite.nn"
+    exec(compile(src, f"joint.py@{PREVIOUS[:7]}", "exec"), module.__dict__)
+    return module
+
+
+def test_default_network_is_bit_for_bit_the_previous_one(chairs):
+    """decoder="imnet" (the default): same weights from the same seed, same state_dict keys, and
+    torch.equal codes and occupancies, against the previous joint.py; the shipped chair network
+    gives the outputs that the previous code gives with its weights."""
+    from coalesce_lite.checkpoint import read_checkpoint
+    from coalesce_lite.pretrained import load_pretrained, pretrained_path
+    previous = _previous_joint_module()
+    points, normals, present = batch(chairs)              # chair 0 has no arms
+    q = torch.rand(2, 300, 3, generator=torch.Generator().manual_seed(0)) - 0.5
+    for frame in ("joint", "object"):
+        old = previous.JointSynthesisNet("chair", "lite", frame=frame, seed=0)
+        new = JointSynthesisNet("chair", "lite", frame=frame, seed=0)
+        assert new.decoder_kind == "imnet" and type(new.decoder) is IMNetDecoder
+        assert list(old.state_dict()) == list(new.state_dict())
+        assert all(torch.equal(a, b) for a, b in zip(old.state_dict().values(), new.state_dict().values()))
+        with torch.no_grad():
+            z_old, z_new = old.encode(points, normals, present), new.encode(points, normals, present)
+            assert new.z_dim == old.z_dim and torch.equal(z_old, z_new)
+            assert torch.equal(old.encode_parts(points, normals, present), new.encode_parts(points, normals, present))
+            assert torch.equal(old.decode(z_old, q), new.decode(z_new, q))
+            assert torch.equal(old.decode_plain(z_old, q[:, :50]), new.decode_plain(z_new, q[:, :50]))
+    state, meta = read_checkpoint(pretrained_path("joints", "chair"))
+    assert "decoder" not in meta                          # written before the field existed
+    old = previous.JointSynthesisNet(meta["part_names"], meta["config"], frame=meta["frame"])
+    old.load_state_dict(state)
+    shipped, _ = load_pretrained("joints", "chair")
+    assert shipped.decoder_kind == "imnet"
+    with torch.no_grad():
+        assert torch.equal(old.eval()(points, normals, present, q), shipped(points, normals, present, q))
+
+
+def test_bad_decoder_kind_names_the_valid_kinds():
+    assert DECODERS == ("imnet", "local")
+    for bad in ("conv", "IMNET", None, 1):
+        with pytest.raises(ValueError, match=r"unknown decoder .*'imnet', 'local'"):
+            JointSynthesisNet("mug", decoder=bad)
+    with pytest.raises(ValueError, match="radius"):
+        LocalDecoder(8, 2, 4, (16,), radius=0)
+
+
+def test_local_decoder_shapes_finite_and_split_equals_plain(chairs):
+    points, normals, present = batch(chairs)              # chair 0: no arm (its centres are ignored)
+    q = torch.rand(2, 700, 3, generator=torch.Generator().manual_seed(1)) - 0.5
+    for frame in ("joint", "object"):
+        net = JointSynthesisNet("chair", "lite", frame=frame, decoder="local", seed=0)
+        assert isinstance(net.decoder, LocalDecoder) and net.decoder.k == 8 and net.decoder.local_dim == 32
+        assert net.n_centres == 128 and net.point_features == 32
+        assert net.z_dim == net.code_dim + (3 if frame == "joint" else 0) + 4 * (1 + 128 * 35)
+        with torch.no_grad():
+            z = net.encode(points, normals, present)
+            assert z.shape == (2, net.z_dim) and torch.isfinite(z).all()
+            code = net.unpack_code(z)
+            assert torch.equal(code.present, present)
+            assert code.centres.shape == (2, 4, 128, 3) and code.features.shape == (2, 4, 128, 32)
+            assert code.centres[~present].eq(0).all() and code.features[~present].eq(0).all()
+            # the global code is what the encoders give, as for the IM-NET decoder
+            assert torch.allclose(code.codes, net.encode_parts(points, normals, present).flatten(1))
+            # the point set: encoder C's first level, on the part in the network's frame
+            b, i = 0, 1
+            x = (points[b:b + 1, i, :512] - code.origin[b]).contiguous()
+            _, levels = net.local_encoders[i].forward_levels(x, normals[b:b + 1, i, :512])
+            assert torch.allclose(code.centres[b, i], levels[0][0][0], atol=1e-6)
+            assert torch.allclose(code.features[b, i], levels[0][1][0], atol=1e-5)
+            out = net.decode(z, q)
+            assert out.shape == (2, 700) and torch.isfinite(out).all()
+            assert (out - net.decode(z, q, chunk=333)).abs().max() < 1e-6
+            assert (out - net.decode_plain(z, q)).abs().max() < 1e-5
+            # no part at all: the local feature is zero, the output still finite
+            none = torch.zeros(2, 4, dtype=torch.bool)
+            assert torch.isfinite(net.decode(net.encode(points, normals, none), q[:, :20])).all()
+
+
+def _two_balls(gap_centres, r=(0.1, 0.05)):
+    g = torch.Generator().manual_seed(0)
+    out = []
+    for c, radius in zip(gap_centres, r):
+        d = torch.nn.functional.normalize(torch.randn(2048, 3, generator=g), dim=-1)
+        out.append((torch.tensor(c) + radius * d * torch.rand(2048, 1, generator=g) ** (1 / 3), d))
+    return (torch.stack([p for p, _ in out])[None], torch.stack([n for _, n in out])[None],
+            torch.ones(1, 2, dtype=torch.bool))
+
+
+def test_local_feature_depends_on_near_points_not_on_far_ones():
+    """Moving one part's centres inside z (the global code left as it is): next to the body,
+    moving the far handle leaves the occupancy alone, moving the body changes it; midway
+    between two parts, moving either changes it."""
+    net = JointSynthesisNet("mug", decoder="local", frame="object", seed=0)
+    v = torch.tensor([0.0, 0.03, 0.0])
+
+    def changes(z, q):
+        base = net.decode(z, q)
+        out = []
+        for part in (0, 1):
+            moved = z.clone()
+            net.unpack_code(moved).centres[0, part] += v        # a view into moved
+            out.append((net.decode(moved, q) - base).abs().max().item())
+        return out
+
+    g = torch.Generator().manual_seed(1)
+    with torch.no_grad():
+        z = net.encode(*_two_balls([[-0.3, 0, 0], [0.3, 0, 0]]))
+        near, far = changes(z, torch.tensor([-0.3, 0, 0]) + 0.05 * (torch.rand(1, 64, 3, generator=g) - 0.5))
+        assert near > 5e-4 and far < near / 100
+        z = net.encode(*_two_balls([[-0.15, 0, 0], [0.1, 0, 0]]))       # surfaces 0.1 apart
+        body, handle = changes(z, torch.tensor([[[0.0, 0.0, 0.0]]]))
+        assert body > 1e-5 and handle > 1e-5 and far < 1e-6
+
+
+def test_local_decoder_gradients_reach_every_weight_and_the_points(mugs):
+    net = JointSynthesisNet("mug", "lite", decoder="local", seed=1)
+    points, normals, present = batch(mugs)
+    points = points.clone().requires_grad_()
+    queries, targets = stack(mugs, "sample_points")[:, :256], stack(mugs, "sample_occupancy")[:, :256]
+    mq, mt = match_queries(stack(mugs, "match_points")[:, :128], stack(mugs, "match_normals")[:, :128])
+    z = net.encode(points, normals, present)
+    loss = mse_loss(net.decode(z, queries), targets) + ALPHA * match_loss(net.decode(z, mq), mt)
+    loss.backward()
+    for name, p in net.named_parameters():
+        assert p.grad is not None and torch.isfinite(p.grad).all(), name
+    for module in (*net.global_encoders, *net.local_encoders, net.decoder, net.decoder.point_in,
+                   net.decoder.rel_in, net.decoder.message, net.decoder.score):
+        assert sum(p.grad.abs().sum() for p in module.parameters()) > 0
+    assert torch.isfinite(points.grad).all() and points.grad.abs().sum() > 0
+
+
+def test_local_decoder_through_tto_and_the_field(mugs):
+    """Test-time optimisation moves the parts (their centres ride in z) and a copy of the whole
+    local decoder; the extraction field decodes the result through the same calls."""
+    from coalesce_lite import tto
+    from coalesce_lite.extraction import network_field
+    net = JointSynthesisNet("mug", decoder="local", seed=0)
+    before = {k: v.clone() for k, v in net.state_dict().items()}
+    d = mugs.load(0)
+    r = tto.test_time_optimize(net, d["part_points"], d["part_normals"], d["present"], rounds=2,
+                               progress=False)
+    assert all(np.isfinite(h["objective"]) for h in r.history) and np.isfinite(r.objective_after)
+    assert r.z.shape == (1, net.z_dim)
+    assert not np.allclose(r.translation, 0) and not np.allclose(r.scale, 1)
+    assert all(torch.equal(v, net.state_dict()[k]) for k, v in before.items())     # input untouched
+    assert not torch.equal(r.model.decoder.message.weight, net.decoder.message.weight)
+    field = network_field(r.model, r.points, r.normals, r.present, chunk=100)
+    values = field(d["sample_points"][:250])
+    assert values.shape == (250,) and np.isfinite(values).all()
+    with torch.no_grad():
+        assert np.allclose(values, r.model.decode(r.z, torch.from_numpy(d["sample_points"][None, :250]))[0].numpy(),
+                           atol=1e-5)

@@ -282,3 +282,33 @@ def test_cli_train(tmp_path, mugs, capsys):
     assert load_checkpoint(tmp_path / "j.pt", kind="joints")[1]["history"][0]["stage"] == "mse"
     assert main(["train", "joints", "--category", "mug", "--data", str(tmp_path / "nowhere")]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_joints_with_the_local_decoder(tmp_path, mugs, capsys):
+    """The three stages with decoder="local" (one epoch each): finite losses, the kind in the
+    checkpoint, the loaded network decodes as the trained one; resume and arguments checked."""
+    from coalesce_lite.nn.joint import LocalDecoder
+    kw = dict(batch_size=2, seed=0, progress=False)
+    run = train_joints(mugs, epochs=(1, 1, 1), decoder="local", out=tmp_path / "local.pt", **kw)
+    assert [r["stage"] for r in run.history] == ["pretrain", "mse", "full"]
+    for row in run.history:
+        values = [row[k] for k in ("train_loss", "train_mse", "train_match", "test_loss") if row[k] is not None]
+        assert values and np.isfinite(values).all(), row
+    assert isinstance(run.model.decoder, LocalDecoder)
+    model, meta = load_checkpoint(tmp_path / "local.pt", kind="joints")
+    assert meta["decoder"] == "local" and model.decoder_kind == "local"
+    d = mugs.load(0)
+    args = [torch.as_tensor(d[k])[None] for k in ("part_points", "part_normals", "present", "sample_points")]
+    with torch.no_grad():
+        assert torch.equal(model(*args), run.model(*args))
+    with pytest.raises(CheckpointError, match="has the 'local' decoder, this run asks for 'imnet'"):
+        train_joints(mugs, epochs=(1, 1, 2), out=tmp_path / "local.pt", resume=tmp_path / "local.pt", **kw)
+    with pytest.raises(ValueError, match=r"decoder must be one of \['imnet', 'local'\]"):
+        train_joints(mugs, epochs=(0, 1, 0), decoder="conv", **kw)
+    out = tmp_path / "cli.pt"
+    assert main(["train", "joints", "--category", "mug", "--data", str(mugs.folder), "--out", str(out),
+                 "--batch-size", "4", "--epochs", "0", "1", "0", "--decoder", "local"]) == 0
+    assert load_checkpoint(out)[1]["decoder"] == "local"
+    assert main(["train", "alignment", "--category", "mug", "--data", str(mugs.folder),
+                 "--out", str(tmp_path / "a.pt"), "--decoder", "local"]) == 2
+    assert "--decoder apply to joints only" in capsys.readouterr().err

@@ -31,6 +31,24 @@ Sizes (``CONFIGS``): ``"paper"`` has the paper's encoders and decoder widths
 256-256-128-1 decoder (split decoding about 6x faster than the paper's, see
 ``benchmarks/bench_decoder.py``).
 
+The local decoder (``JointSynthesisNet(..., decoder="local")``, beyond the
+paper, an option; :class:`LocalDecoder`): one global code per shape must
+describe every joint, and the IM-NET network often leaves a leg or a back
+unconnected. Convolutional occupancy networks and POCO condition each
+query on features of the input points near it; here the point set is the
+first set abstraction level of every part's local encoder C (lite: 128
+centres per part, each with the 32 features PointNet++ C computes from its
+radius-0.05 neighbourhood; they cost nothing extra). For a query ``q`` the
+``k = 8`` nearest centres *of every present part* (so a query between two
+parts always sees both) give messages
+``m_j = relu(W_2 relu(W_f [f_j, onehot(part_j)] + W_r [c_j - q, |c_j - q|]) + b_2)``,
+pooled by attention (softmax of ``w_a . m_j - (|c_j - q| / 0.1)^2`` over the neighbours) into a
+local feature ``l(q)`` (lite: 32 numbers), and the IM-NET layers see
+``[h, q, l(q), z]``. The centres and their features travel inside ``z``
+(:meth:`JointSynthesisNet.unpack_code`), so ``decode(z, queries)`` keeps its
+signature and ``z`` stays one tensor. The default ``decoder="imnet"`` is the
+paper's network, unchanged.
+
 >>> import torch
 >>> from coalesce_lite.nn.joint import JointSynthesisNet
 >>> net = JointSynthesisNet(("body", "handle"), "lite", seed=0)
@@ -42,6 +60,8 @@ Sizes (``CONFIGS``): ``"paper"`` has the paper's encoders and decoder widths
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -52,8 +72,9 @@ import data_gen
 from .._checks import check_seed
 from .pointnet2 import make_encoder
 
-__all__ = ["CONFIGS", "FRAMES", "JointSynthesisNet", "IMNetDecoder", "PointDecoder", "leaky_clamp",
-           "resolve_part_names", "check_part_batch"]
+__all__ = ["CONFIGS", "FRAMES", "DECODERS", "LOCAL_DECODER", "JointSynthesisNet", "IMNetDecoder",
+           "LocalDecoder", "ShapeCode", "PointDecoder", "leaky_clamp", "resolve_part_names",
+           "check_part_batch"]
 
 LEAKY = 0.02   # IM-NET's leaky ReLU slope
 
@@ -68,6 +89,19 @@ CONFIGS = {
 
 #: Coordinate frames of the decoder (``JointSynthesisNet(frame=...)``).
 FRAMES = ("joint", "object")
+
+#: Decoder kinds (``JointSynthesisNet(decoder=...)``): the paper's IM-NET decoder, or
+#: :class:`LocalDecoder` (IM-NET that also sees features of the part points near each query).
+DECODERS = ("imnet", "local")
+
+#: Sizes of the local decoder per config: ``k`` nearest centres per present part, ``width``
+#: of the messages and of the local feature, ``radius`` of the attention's distance prior
+#: (:class:`LocalDecoder`). Its point set is the first set abstraction level
+#: of encoder C (``ENCODER_SPECS[config]["C"][0]``: lite 128 centres x 32 features, paper 256 x 64).
+LOCAL_DECODER = {
+    "paper": {"k": 8, "width": 64, "radius": 0.1},
+    "lite": {"k": 8, "width": 32, "radius": 0.1},
+}
 
 
 # ----------------------------------------------------------------------------- input checks
@@ -309,6 +343,240 @@ class IMNetDecoder(nn.Module):
         return self.decode(z, queries)
 
 
+class LocalDecoder(nn.Module):
+    """IM-NET decoder that also sees a local feature of the part points near each query.
+
+    ``f(z, q) = clamp(w_out h_K)`` with ``h_k = lrelu(W_k [h_{k-1}, q, l(q), z])``: the
+    :class:`IMNetDecoder` with the local feature ``l(q)`` re-concatenated before every
+    hidden layer too. ``l(q)`` comes from a point set of centres ``c_j`` with features
+    ``f_j``, grouped by part (:class:`JointSynthesisNet` passes the first set abstraction
+    level of every part's encoder C):
+
+    1. per centre, once per shape: ``a_j = W_f [f_j, onehot(part_j)] + b_f``;
+    2. per query, the ``k`` nearest centres of *every present part* (KNN without gradient;
+       a query between two parts sees both);
+    3. messages ``m_j = relu(W_2 relu(a_j + W_r [c_j - q, |c_j - q|]) + b_2)``;
+    4. attention pooling with a distance prior:
+       ``l(q) = sum_j softmax_j(w_a . m_j + b_a - (|c_j - q| / radius)^2) m_j``. The
+       Gaussian prior keeps the feature local: a centre 0.3 away weighs ``exp(-8)`` of
+       one at 0.1, and being quadratic it outgrows the scores, which grow at most
+       linearly with the distance (with the linear prior ``-d / radius`` first tried, one
+       untrained seed of four let a part 0.6 away sway the output 0.37 times as much as
+       the part next to the query); inside the eroded gap between two parts (about
+       ``2 tau = 0.1`` wide) both sides still count.
+
+    The gradient reaches the centres and features (and so the encoders and, in test-time
+    optimisation, the part transforms) through ``c_j - q`` and ``a_j``. Without any present
+    part ``l(q) = 0``.
+
+    Parameters
+    ----------
+    code_dim : int, length D of the global code ``z``
+    n_parts : int, P, part labels (blocks of the point set)
+    point_features : int, F, features per centre
+    widths : sequence of int, hidden widths of the IM-NET layers (a width-1 output follows)
+    k : int, default 8, nearest centres per present part
+    width : int, default 32, width of the messages and of ``l(q)``
+    radius : float, default 0.1, length scale of the attention's distance prior
+    device : torch device for the weights
+
+    Examples
+    --------
+    >>> dec = LocalDecoder(8, 2, 4, (16, 8), k=3, width=6)
+    >>> z, q = torch.zeros(1, 8), torch.rand(1, 5, 3)
+    >>> centres, feats = torch.rand(1, 2, 10, 3), torch.rand(1, 2, 10, 4)
+    >>> mask = torch.tensor([[True, False]])
+    >>> out = dec.decode(z, q, centres, feats, mask)
+    >>> out.shape, torch.allclose(out, dec.decode_plain(z, q, centres, feats, mask), atol=1e-6)
+    (torch.Size([1, 5]), True)
+    """
+
+    def __init__(self, code_dim: int, n_parts: int, point_features: int, widths=(256, 256, 128), *,
+                 k: int = 8, width: int = 32, radius: float = 0.1, device=None):
+        super().__init__()
+        widths = tuple(int(w) for w in widths)
+        for value, name in ((code_dim, "code_dim"), (n_parts, "n_parts"), (point_features, "point_features"),
+                            (k, "k"), (width, "width")):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"{name} must be a positive int, got {value!r}")
+        if not widths or min(widths) < 1:
+            raise ValueError(f"widths must be a non-empty sequence of positive ints, got {widths!r}")
+        self.code_dim, self.widths = int(code_dim), widths
+        self.n_parts, self.point_features = int(n_parts), int(point_features)
+        self.k, self.local_dim = int(k), int(width)
+        if isinstance(radius, bool) or not isinstance(radius, (int, float)) or not radius > 0 \
+                or not np.isfinite(radius):
+            raise ValueError(f"radius must be a positive number, got {radius!r}")
+        self.radius = float(radius)
+        H = self.local_dim
+        self.point_in = nn.Linear(self.point_features + self.n_parts, H, device=device)   # W_f, b_f
+        self.rel_in = nn.Linear(4, H, bias=False, device=device)                          # W_r
+        self.message = nn.Linear(H, H, device=device)                                     # W_2, b_2
+        self.score = nn.Linear(H, 1, device=device)                                       # w_a, b_a
+        layers, previous = [], 0
+        for w in widths:
+            layers.append(nn.Linear(previous + 3 + H + self.code_dim, w, device=device))
+            previous = w
+        self.hidden = nn.ModuleList(layers)
+        self.out = nn.Linear(previous, 1, device=device)
+        self._init_weights()
+
+    @torch.no_grad()
+    def _init_weights(self):
+        """IM-NET blocks as :meth:`IMNetDecoder._init_blocks` (``W^l`` like ``W^z``: bound
+        ``1/sqrt(width)``); the message MLP He-initialised (zero biases), ``W_r`` uniform with
+        bound 15, so that offsets of about 0.1 (a few centre spacings) give pre-activations of
+        unit scale, like the features' (uniform offsets in [-0.1, 0.1]: variance 4 * 15^2/3 * 0.1^2/3 = 1)."""
+        H, n_h = self.local_dim, 0
+        for layer in self.hidden:
+            for lo, hi, bound in ((0, n_h, 1 / np.sqrt(max(n_h, 1))),
+                                  (n_h, n_h + 3, np.sqrt(12.0)),
+                                  (n_h + 3, n_h + 3 + H, 1 / np.sqrt(H)),
+                                  (n_h + 3 + H, n_h + 3 + H + self.code_dim, 1 / np.sqrt(self.code_dim))):
+                if hi > lo:
+                    layer.weight[:, lo:hi].uniform_(-bound, bound)
+            n_h = layer.out_features
+        self.out.weight.mul_(0.1)
+        self.out.bias.fill_(0.5)
+        for linear in (self.point_in, self.message):
+            nn.init.kaiming_normal_(linear.weight, nonlinearity="relu")
+            nn.init.zeros_(linear.bias)
+        self.rel_in.weight.uniform_(-15.0, 15.0)
+
+    def _check(self, z, queries, centres, features, present):
+        like = self.out.weight
+        z = _float_tensor(z, "z", like)
+        if z.ndim != 2 or z.shape[1] != self.code_dim or z.shape[0] == 0:
+            raise ValueError(f"z must have shape (B, {self.code_dim}), got {tuple(z.shape)}")
+        queries = _check_queries(queries, z)
+        B, P = z.shape[0], self.n_parts
+        centres = _float_tensor(centres, "centres", like)
+        if centres.ndim != 4 or centres.shape[:2] != (B, P) or centres.shape[3] != 3 or centres.shape[2] == 0:
+            raise ValueError(f"centres must have shape ({B}, {P}, M, 3), got {tuple(centres.shape)}")
+        features = _float_tensor(features, "features", like)
+        if features.shape != centres.shape[:3] + (self.point_features,):
+            raise ValueError(f"features must have shape {tuple(centres.shape[:3]) + (self.point_features,)}, "
+                             f"got {tuple(features.shape)}")
+        present = torch.as_tensor(present, device=like.device)
+        if tuple(present.shape) != (B, P):
+            raise ValueError(f"present must have shape ({B}, {P}), got {tuple(present.shape)}")
+        return z, queries, centres, features, present.to(torch.bool)
+
+    def _point_terms(self, centres, features, present):
+        """One shape's present parts: centres (Pp, M, 3) and ``a_j = W_f [f_j, onehot] + b_f`` (Pp, M, width)."""
+        rows = torch.nonzero(present).flatten()
+        c, f = centres[rows], features[rows]                                  # (Pp, M, 3), (Pp, M, F)
+        onehot = F.one_hot(rows, self.n_parts).to(f.dtype)[:, None].expand(-1, f.shape[1], -1)
+        return c, self.point_in(torch.cat([f, onehot], dim=-1))
+
+    def _neighbours(self, centres, q):
+        """(Q, Pp * k) indices into the flattened centres: the k nearest of every part, no gradient."""
+        Pp, M, _ = centres.shape
+        with torch.no_grad():
+            c = centres.detach().reshape(Pp * M, 3)
+            d = torch.addmm((c * c).sum(1)[None], q.detach(), c.t(), alpha=-2.0)   # |c|^2 - 2 q.c
+            idx = d.view(-1, Pp, M).topk(min(self.k, M), dim=2, largest=False, sorted=False).indices
+            return (idx + torch.arange(0, Pp * M, M, device=q.device)[:, None]).flatten(1)
+
+    def local_features(self, centres, terms, q) -> torch.Tensor:
+        """``l(q)`` (Q, width) for queries q (Q, 3) of one shape; centres, terms from :meth:`_point_terms`.
+
+        ``W_r [c_j - q, d_j] = W_r^c c_j - W_r^c q + d_j w_r^d``: the centre term joins ``a_j``
+        once per shape and the query term is computed once per query, so per neighbour only
+        the distance ``d_j`` and the message layer remain (:meth:`_local_features_plain` is
+        the direct form; they agree to float rounding).
+        """
+        Pp, M, _ = centres.shape
+        if Pp == 0:
+            return q.new_zeros(q.shape[0], self.local_dim)
+        H = self.local_dim
+        flat = centres.reshape(Pp * M, 3)
+        w_c, w_d = self.rel_in.weight[:, :3], self.rel_in.weight[:, 3]
+        terms = torch.addmm(terms.reshape(Pp * M, H), flat, w_c.t())         # a_j + W_r^c c_j
+        idx = self._neighbours(centres, q)
+        Q, K = idx.shape
+        pick = idx.reshape(-1)
+        rel = flat.index_select(0, pick).view(Q, K, 3) - q[:, None]
+        dist = torch.sqrt(rel.square().sum(-1, keepdim=True) + 1e-12)          # smooth at 0
+        x = terms.index_select(0, pick).view(Q, K, H).sub_((q @ w_c.t())[:, None]).addcmul_(dist, w_d)
+        m = torch.addmm(self.message.bias, x.relu_().view(Q * K, H), self.message.weight.t()).relu_()
+        logits = F.linear(m, self.score.weight, self.score.bias).view(Q, K) - (dist[..., 0] / self.radius).square()
+        w = torch.softmax(logits, dim=1)
+        return torch.bmm(w[:, None], m.view(Q, K, H))[:, 0]
+
+    def _local_features_plain(self, centres, terms, q) -> torch.Tensor:
+        """:meth:`local_features` computed as written in the class docstring (for checks)."""
+        Pp, M, _ = centres.shape
+        if Pp == 0:
+            return q.new_zeros(q.shape[0], self.local_dim)
+        flat = centres.reshape(Pp * M, 3)
+        idx = self._neighbours(centres, q)
+        rel = flat[idx] - q[:, None]                                           # (Q, K, 3)
+        dist = torch.sqrt(rel.square().sum(-1, keepdim=True) + 1e-12)
+        x = F.relu(terms.reshape(Pp * M, -1)[idx] + self.rel_in(torch.cat([rel, dist], dim=-1)))
+        m = F.relu(self.message(x))
+        w = torch.softmax(self.score(m)[..., 0] - (dist[..., 0] / self.radius).square(), dim=1)
+        return (w[..., None] * m).sum(1)
+
+    def decode(self, z, queries, centres, features, present, *, chunk: int = 4096) -> torch.Tensor:
+        """Occupancy at ``queries``: the code term of every layer once per shape, ``l(q)`` per chunk.
+
+        Parameters
+        ----------
+        z : (B, D) float tensor
+        queries : (B, Q, 3) float tensor
+        centres : (B, P, M, 3) float tensor, the point set in the queries' frame
+        features : (B, P, M, F) float tensor
+        present : (B, P) bool tensor; an absent part's centres are ignored
+        chunk : int, queries decoded at once per shape
+
+        Returns
+        -------
+        (B, Q) float tensor
+        """
+        z, queries, centres, features, present = self._check(z, queries, centres, features, present)
+        chunk = max(1, int(chunk))
+        H, D = self.local_dim, self.code_dim
+        code_terms = [F.linear(z, layer.weight[:, -D:], layer.bias) for layer in self.hidden]
+        point_w, local_w, hidden_w, n_h = [], [], [], 0
+        for layer in self.hidden:
+            hidden_w.append(layer.weight[:, :n_h].t())
+            point_w.append(layer.weight[:, n_h:n_h + 3].t())
+            local_w.append(layer.weight[:, n_h + 3:n_h + 3 + H].t())
+            n_h = layer.out_features
+        shapes = []
+        for b in range(z.shape[0]):
+            c, terms = self._point_terms(centres[b], features[b], present[b])
+            rows = []
+            for start in range(0, queries.shape[1], chunk):
+                p = queries[b, start:start + chunk]
+                loc = self.local_features(c, terms, p)
+                h = None
+                for code_term, wp, wl, wh in zip(code_terms, point_w, local_w, hidden_w):
+                    x = torch.addmm(code_term[b], p, wp).addmm_(loc, wl)
+                    if h is not None:
+                        x = x.addmm_(h, wh)
+                    h = F.leaky_relu_(x, LEAKY)
+                rows.append(torch.addmm(self.out.bias, h, self.out.weight.t())[:, 0])
+            shapes.append(torch.cat(rows))
+        return leaky_clamp(torch.stack(shapes))
+
+    def decode_plain(self, z, queries, centres, features, present) -> torch.Tensor:
+        """The same occupancy with ``[h, q, l(q), z]`` concatenated for every query (for checks)."""
+        z, queries, centres, features, present = self._check(z, queries, centres, features, present)
+        loc = torch.stack([self._local_features_plain(*self._point_terms(centres[b], features[b], present[b]),
+                                                      queries[b]) for b in range(z.shape[0])])
+        zq = z[:, None, :].expand(-1, queries.shape[1], -1)
+        h = None
+        for layer in self.hidden:
+            x = torch.cat([queries, loc, zq] if h is None else [h, queries, loc, zq], dim=-1)
+            h = F.leaky_relu(layer(x), LEAKY)
+        return leaky_clamp(self.out(h))[..., 0]
+
+    def forward(self, z, queries, centres, features, present):
+        return self.decode(z, queries, centres, features, present)
+
+
 class PointDecoder(nn.Module):
     """Fully connected point-cloud decoder for stage i (encoder pretraining, Achlioptas et al.).
 
@@ -351,6 +619,23 @@ class PointDecoder(nn.Module):
 
 # ----------------------------------------------------------------------------- the network
 
+class ShapeCode(NamedTuple):
+    """The pieces of a shape code ``z`` (:meth:`JointSynthesisNet.unpack_code`).
+
+    codes : (B, code_dim), the part codes in part order (zeros for missing parts)
+    origin : (B, 3), the frame's origin (the joint centre; zeros in the object frame)
+    present : (B, P) bool, or None for the IM-NET decoder
+    centres : (B, P, M, 3), encoder C's first-level centres in the network's frame, or None
+    features : (B, P, M, F), their features, or None
+    """
+
+    codes: torch.Tensor
+    origin: torch.Tensor
+    present: torch.Tensor | None
+    centres: torch.Tensor | None
+    features: torch.Tensor | None
+
+
 class JointSynthesisNet(nn.Module):
     """Per-part two-branch PointNet++ encoders and an IM-NET decoder (paper 3.2, Fig. 2b).
 
@@ -372,6 +657,14 @@ class JointSynthesisNet(nn.Module):
         decoder from having to learn where each shape's joint lies. Measured
         on 1600 training mugs (5 min of training from the same start, 60 test
         mugs): L_mse 0.148 against 0.165, joint-volume IoU 0.72 against 0.61.
+    decoder : {"imnet", "local"}, default "imnet"
+        ``"imnet"``: the paper's :class:`IMNetDecoder` on ``[q, z]``.
+        ``"local"`` (beyond the paper; untrained, no quality measured yet): the
+        :class:`LocalDecoder`, which also sees a feature of the nearest first-level
+        centres of every present part's encoder C (``LOCAL_DECODER`` sizes).
+        Its ``z`` carries those centres (in the network's frame) and their
+        features after the global code, so ``decode(z, queries)`` works alike
+        (:meth:`unpack_code`).
     device : torch device for the weights; inputs are moved there.
     seed : int, optional
         Initialise the weights from this seed without touching torch's global RNG.
@@ -379,29 +672,41 @@ class JointSynthesisNet(nn.Module):
     Attributes
     ----------
     part_names : tuple of str; category : str; config : str; frame : str
+    decoder_kind : str, ``"imnet"`` or ``"local"``
     n_local : int, points of each part fed to the local branch C (the first 512)
     part_code : int, code length per part (B's 128 + C's 128 = 256)
-    code_dim : int, ``len(part_names) * part_code``, the decoder's code
+    code_dim : int, ``len(part_names) * part_code``, the decoder's global code
+    n_centres, point_features : int, centres per part and features per centre of the local
+        decoder's point set (encoder C's first level; also set for ``"imnet"``)
+    local_code_dim : int, what the local decoder's point set adds to ``z``:
+        ``P * (1 + n_centres * (3 + point_features))`` (presence flags, centres, features); 0 for imnet
     z_dim : int, length of the shape code ``z``: ``code_dim + 3`` in the joint
-        frame (the joint centre rides along), ``code_dim`` in the object frame
+        frame (the joint centre rides along), ``code_dim`` in the object frame,
+        plus ``local_code_dim``
     global_encoders, local_encoders : nn.ModuleList, PointNet++ B and C per part label
-    decoder : IMNetDecoder
+    decoder : IMNetDecoder or LocalDecoder
 
     Examples
     --------
     >>> net = JointSynthesisNet("chair", seed=0)
     >>> net.code_dim, net.z_dim, net.decoder.widths
     (1024, 1027, (256, 256, 128))
+    >>> local = JointSynthesisNet("chair", decoder="local", seed=0)
+    >>> local.z_dim == 1027 + 4 * (1 + 128 * (3 + 32)), local.decoder.k, local.decoder.local_dim
+    (True, 8, 32)
     """
 
-    def __init__(self, part_names, config: str = "lite", *, frame: str = "joint", device=None,
-                 seed=None):
+    def __init__(self, part_names, config: str = "lite", *, frame: str = "joint", decoder: str = "imnet",
+                 device=None, seed=None):
         super().__init__()
         if config not in CONFIGS:
             raise ValueError(f"unknown config {config!r}; choose one of {sorted(CONFIGS)}")
         if frame not in FRAMES:
             raise ValueError(f"unknown frame {frame!r}; choose one of {list(FRAMES)}")
+        if not isinstance(decoder, str) or decoder not in DECODERS:
+            raise ValueError(f"unknown decoder {decoder!r}; choose one of {list(DECODERS)}")
         self.frame = frame
+        self.decoder_kind = decoder
         self.category, self.part_names = resolve_part_names(part_names)
         self.config = config
         sizes = CONFIGS[config]
@@ -412,12 +717,20 @@ class JointSynthesisNet(nn.Module):
             globals_ = nn.ModuleList([make_encoder("B", enc) for _ in self.part_names])
             locals_ = nn.ModuleList([make_encoder("C", enc) for _ in self.part_names])
             code_dim = len(self.part_names) * (globals_[0].out_dim + locals_[0].out_dim)
-            return globals_, locals_, IMNetDecoder(code_dim, sizes["decoder"])
+            if decoder == "imnet":
+                return globals_, locals_, IMNetDecoder(code_dim, sizes["decoder"])
+            return globals_, locals_, LocalDecoder(code_dim, len(self.part_names),
+                                                   locals_[0].layers[0].out_features, sizes["decoder"],
+                                                   **LOCAL_DECODER[config])
 
         self.global_encoders, self.local_encoders, self.decoder = _seeded(seed, build)
         self.part_code = self.global_encoders[0].out_dim + self.local_encoders[0].out_dim
         self.code_dim = self.decoder.code_dim
-        self.z_dim = self.code_dim + (3 if frame == "joint" else 0)
+        first = self.local_encoders[0].layers[0]
+        self.n_centres, self.point_features = int(first.n_centers), int(first.out_features)
+        P = len(self.part_names)
+        self.local_code_dim = P * (1 + self.n_centres * (3 + self.point_features)) if decoder == "local" else 0
+        self.z_dim = self.code_dim + (3 if frame == "joint" else 0) + self.local_code_dim
         if self.local_encoders[0].min_points > self.n_local:
             raise ValueError(f"encoder C needs {self.local_encoders[0].min_points} points, n_local is {self.n_local}")
         self.min_points = max(self.n_local, self.global_encoders[0].min_points)
@@ -447,6 +760,44 @@ class JointSynthesisNet(nn.Module):
         local = points[:, :, :self.n_local].mean(dim=2)                      # (B, P, 3)
         return (local * w).sum(1) / w.sum(1).clamp_min(1.0)
 
+    def _encode(self, points, normals, present, levels: bool):
+        """Checked inputs -> (part codes (B, P, C), origin (B, 3), present, centres, features).
+
+        ``levels``: also gather encoder C's first-level centres (B, P, M, 3) and features
+        (B, P, M, F) (zeros for missing parts); otherwise those two are None.
+        """
+        points, normals, present = check_part_batch(points, normals, present, len(self.part_names),
+                                                    self.min_points, self.decoder.out.weight)
+        origin = self.origin(points, present)
+        points = points - origin[:, None, None, :]
+        B = points.shape[0]
+        codes, centres, feats = [], [], []
+        for i, (enc_b, enc_c) in enumerate(zip(self.global_encoders, self.local_encoders)):
+            rows = torch.nonzero(present[:, i]).flatten()
+            code = points.new_zeros(B, self.part_code)
+            if levels:
+                cen = points.new_zeros(B, self.n_centres, 3)
+                feat = points.new_zeros(B, self.n_centres, self.point_features)
+            if len(rows):
+                x, n = points[rows, i], normals[rows, i]
+                xl, nl = x[:, :self.n_local], n[:, :self.n_local]
+                if levels:
+                    local_code, level = enc_c.forward_levels(xl, nl)
+                    cen = cen.index_copy(0, rows, level[0][0])
+                    feat = feat.index_copy(0, rows, level[0][1])
+                else:
+                    local_code = enc_c(xl, nl)
+                part = torch.cat([enc_b(x, n), local_code], dim=1)
+                code = code.index_copy(0, rows, part)
+            codes.append(code)
+            if levels:
+                centres.append(cen)
+                feats.append(feat)
+        codes = torch.stack(codes, dim=1)
+        if not levels:
+            return codes, origin, present, None, None
+        return codes, origin, present, torch.stack(centres, dim=1), torch.stack(feats, dim=1)
+
     def encode_parts(self, points, normals, present) -> torch.Tensor:
         """Per-part codes ``[B(points), C(points[:n_local])]``, zeros for missing parts.
 
@@ -466,45 +817,72 @@ class JointSynthesisNet(nn.Module):
         -------
         (B, P, part_code) float tensor
         """
-        points, normals, present = check_part_batch(points, normals, present, len(self.part_names),
-                                                    self.min_points, self.decoder.out.weight)
-        points = points - self.origin(points, present)[:, None, None, :]
-        B = points.shape[0]
-        codes = []
-        for i, (enc_b, enc_c) in enumerate(zip(self.global_encoders, self.local_encoders)):
-            rows = torch.nonzero(present[:, i]).flatten()
-            code = points.new_zeros(B, self.part_code)
-            if len(rows):
-                x, n = points[rows, i], normals[rows, i]
-                part = torch.cat([enc_b(x, n), enc_c(x[:, :self.n_local], n[:, :self.n_local])], dim=1)
-                code = code.index_copy(0, rows, part)
-            codes.append(code)
-        return torch.stack(codes, dim=1)
+        return self._encode(points, normals, present, levels=False)[0]
 
     def encode(self, points, normals, present) -> torch.Tensor:
-        """Shape code ``z`` (B, z_dim): the part codes in part order, then (joint frame) the origin."""
-        codes = self.encode_parts(points, normals, present).flatten(1)
-        if self.frame == "object":
-            return codes
-        points, _, present = check_part_batch(points, normals, present, len(self.part_names),
-                                              self.min_points, self.decoder.out.weight)
-        return torch.cat([codes, self.origin(points, present)], dim=1)
+        """Shape code ``z`` (B, z_dim).
+
+        The part codes in part order, then (joint frame) the origin; for the local decoder
+        then the presence flags (P, as 0/1), encoder C's first-level centres (P * M * 3, in
+        the network's frame) and their features (P * M * F), flattened (:meth:`unpack_code`).
+        """
+        local = self.decoder_kind == "local"
+        codes, origin, present, centres, feats = self._encode(points, normals, present, levels=local)
+        pieces = [codes.flatten(1)]
+        if self.frame == "joint":
+            pieces.append(origin)
+        if local:
+            pieces += [present.to(codes.dtype), centres.flatten(1), feats.flatten(1)]
+        return pieces[0] if len(pieces) == 1 else torch.cat(pieces, dim=1)
+
+    def unpack_code(self, z) -> ShapeCode:
+        """The pieces of a shape code from :meth:`encode` (views of ``z``), see :class:`ShapeCode`.
+
+        Raises
+        ------
+        ValueError
+            ``z`` is not (B, z_dim).
+        """
+        z = _float_tensor(z, "z", self.decoder.out.weight)
+        if z.ndim != 2 or z.shape[1] != self.z_dim or z.shape[0] == 0:
+            raise ValueError(f"z must have shape (B, {self.z_dim}) (from encode), got {tuple(z.shape)}")
+        B, P, D = z.shape[0], len(self.part_names), self.code_dim
+        at = D + (3 if self.frame == "joint" else 0)
+        origin = z[:, D:at] if self.frame == "joint" else z.new_zeros(B, 3)
+        if self.decoder_kind == "imnet":
+            return ShapeCode(z[:, :D], origin, None, None, None)
+        M, Fd = self.n_centres, self.point_features
+        present = z[:, at:at + P] > 0.5
+        at += P
+        centres = z[:, at:at + P * M * 3].reshape(B, P, M, 3)
+        at += P * M * 3
+        features = z[:, at:at + P * M * Fd].reshape(B, P, M, Fd)
+        return ShapeCode(z[:, :D], origin, present, centres, features)
 
     def _split(self, z, queries):
+        """Decoder arguments for ``z`` and object-frame queries: (z, queries) or, local, five."""
         z = _float_tensor(z, "z", self.decoder.out.weight)
         if z.ndim != 2 or z.shape[1] != self.z_dim or z.shape[0] == 0:
             raise ValueError(f"z must have shape (B, {self.z_dim}) (from encode), got {tuple(z.shape)}")
         queries = _check_queries(queries, z)
-        if self.frame == "object":
-            return z, queries
-        return z[:, :-3], queries - z[:, None, -3:]
+        if self.decoder_kind == "imnet":             # the paper's network, as it always was
+            if self.frame == "object":
+                return z, queries
+            return z[:, :-3], queries - z[:, None, -3:]
+        code = self.unpack_code(z)
+        if self.frame == "joint":
+            queries = queries - code.origin[:, None, :]
+        return code.codes, queries, code.centres, code.features, code.present
 
     def decode(self, z, queries, *, chunk: int = 4096) -> torch.Tensor:
-        """Occupancy (B, Q) (about [0, 1]) at queries (B, Q, 3) in the object frame; see :class:`IMNetDecoder`."""
+        """Occupancy (B, Q) (about [0, 1]) at queries (B, Q, 3) in the object frame.
+
+        See :class:`IMNetDecoder` (``decoder="imnet"``) or :class:`LocalDecoder` (``"local"``).
+        """
         return self.decoder.decode(*self._split(z, queries), chunk=chunk)
 
     def decode_plain(self, z, queries) -> torch.Tensor:
-        """Same as :meth:`decode`, computed by concatenating ``[h, p, z]`` per query (slow; for checks)."""
+        """Same as :meth:`decode`, computed by concatenating the decoder's inputs per query (slow; for checks)."""
         return self.decoder.decode_plain(*self._split(z, queries))
 
     def forward(self, points, normals, present, queries) -> torch.Tensor:

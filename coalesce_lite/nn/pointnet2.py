@@ -614,6 +614,45 @@ class PointNet2Encoder(nn.Module):
             xyz, features = layer(xyz, features)
         return features[:, 0]
 
+    def forward_levels(self, xyz: torch.Tensor, normals: torch.Tensor | None):
+        """:meth:`forward` that also returns every set abstraction level's output.
+
+        The same computation as :meth:`forward` (the output is bit-identical),
+        for callers that reuse the per-centre features of the inner levels
+        (the local decoder of :class:`~coalesce_lite.nn.joint.JointSynthesisNet`).
+
+        Returns
+        -------
+        out : (B, out_dim) float tensor, what :meth:`forward` returns
+        levels : list of ``(centres (B, M_l, 3), features (B, M_l, C_l))``, one per
+            non-global layer, in layer order
+
+        Example
+        -------
+        >>> enc = PointNet2Encoder(ENCODER_SPECS["lite"]["C"])
+        >>> x, n = torch.rand(2, 512, 3), torch.rand(2, 512, 3)
+        >>> out, levels = enc.forward_levels(x, n)
+        >>> torch.equal(out, enc(x, n)), [tuple(f.shape) for _, f in levels]
+        (True, [(2, 128, 32), (2, 32, 64)])
+        """
+        _check_xyz(xyz)
+        if self.in_features:
+            if not isinstance(normals, torch.Tensor) or normals.shape != xyz.shape[:2] + (self.in_features,):
+                got = type(normals).__name__ if not isinstance(normals, torch.Tensor) else tuple(normals.shape)
+                raise ValueError(f"normals must have shape {tuple(xyz.shape[:2]) + (self.in_features,)}, got {got}")
+            if not torch.isfinite(normals).all():
+                raise ValueError("normals contains NaN or infinite values")
+        if xyz.shape[1] < self.min_points:
+            raise ValueError(f"the encoder needs at least {self.min_points} points per cloud "
+                             f"(n_centers of its first layer), got {xyz.shape[1]}")
+        features = normals.to(xyz.dtype) if self.in_features else None
+        levels = []
+        for layer in self.layers:
+            xyz, features = layer(xyz, features)
+            if layer.n_centers is not None:
+                levels.append((xyz, features))
+        return features[:, 0], levels
+
 
 def make_encoder(kind: str, config: str = "lite", *, in_features: int = 3, device=None,
                  seed: int | None = None) -> PointNet2Encoder:
