@@ -367,6 +367,13 @@ def test_default_network_is_bit_for_bit_the_previous_one(chairs):
             assert torch.equal(old.encode_parts(points, normals, present), new.encode_parts(points, normals, present))
             assert torch.equal(old.decode(z_old, q), new.decode(z_new, q))
             assert torch.equal(old.decode_plain(z_old, q[:, :50]), new.decode_plain(z_new, q[:, :50]))
+        # test-time optimisation moves the parts along these gradients: they must agree to the bit too
+        grads = []
+        for net in (old, new):
+            moved = points.clone().requires_grad_(True)
+            net(moved, normals, present, q).sum().backward()
+            grads.append(moved.grad)
+        assert torch.equal(*grads)
     state, meta = read_checkpoint(pretrained_path("joints", "chair"))
     assert "decoder" not in meta                          # written before the field existed
     old = previous.JointSynthesisNet(meta["part_names"], meta["config"], frame=meta["frame"])

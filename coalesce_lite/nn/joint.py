@@ -780,6 +780,7 @@ class JointSynthesisNet(nn.Module):
                 feat = points.new_zeros(B, self.n_centres, self.point_features)
             if len(rows):
                 x, n = points[rows, i], normals[rows, i]
+                global_code = enc_b(x, n)  # before the local branch: the order autograd accumulates in
                 xl, nl = x[:, :self.n_local], n[:, :self.n_local]
                 if levels:
                     local_code, level = enc_c.forward_levels(xl, nl)
@@ -787,7 +788,7 @@ class JointSynthesisNet(nn.Module):
                     feat = feat.index_copy(0, rows, level[0][1])
                 else:
                     local_code = enc_c(xl, nl)
-                part = torch.cat([enc_b(x, n), local_code], dim=1)
+                part = torch.cat([global_code, local_code], dim=1)
                 code = code.index_copy(0, rows, part)
             codes.append(code)
             if levels:
@@ -826,14 +827,21 @@ class JointSynthesisNet(nn.Module):
         then the presence flags (P, as 0/1), encoder C's first-level centres (P * M * 3, in
         the network's frame) and their features (P * M * F), flattened (:meth:`unpack_code`).
         """
-        local = self.decoder_kind == "local"
-        codes, origin, present, centres, feats = self._encode(points, normals, present, levels=local)
-        pieces = [codes.flatten(1)]
-        if self.frame == "joint":
-            pieces.append(origin)
-        if local:
-            pieces += [present.to(codes.dtype), centres.flatten(1), feats.flatten(1)]
-        return pieces[0] if len(pieces) == 1 else torch.cat(pieces, dim=1)
+        if self.decoder_kind == "imnet":
+            # The paper's network, computed as it always was: the origin a second time, from the
+            # checked inputs. Reusing the shifted encoding's origin gives the same values but sums
+            # its gradients in another order (measured: test-time optimisation's translations then
+            # differ in the last bits on held-out chair 4 under sine), and the results would move.
+            codes = self.encode_parts(points, normals, present).flatten(1)
+            if self.frame == "object":
+                return codes
+            points, _, present = check_part_batch(points, normals, present, len(self.part_names),
+                                                  self.min_points, self.decoder.out.weight)
+            return torch.cat([codes, self.origin(points, present)], dim=1)
+        codes, origin, present, centres, feats = self._encode(points, normals, present, levels=True)
+        pieces = [codes.flatten(1)] + ([origin] if self.frame == "joint" else [])
+        pieces += [present.to(codes.dtype), centres.flatten(1), feats.flatten(1)]
+        return torch.cat(pieces, dim=1)
 
     def unpack_code(self, z) -> ShapeCode:
         """The pieces of a shape code from :meth:`encode` (views of ``z``), see :class:`ShapeCode`.
