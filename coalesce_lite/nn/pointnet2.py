@@ -599,27 +599,14 @@ class PointNet2Encoder(nn.Module):
         self.min_points = centres[0] if centres else 1
 
     def forward(self, xyz: torch.Tensor, normals: torch.Tensor | None) -> torch.Tensor:
-        _check_xyz(xyz)
-        if self.in_features:
-            if not isinstance(normals, torch.Tensor) or normals.shape != xyz.shape[:2] + (self.in_features,):
-                got = type(normals).__name__ if not isinstance(normals, torch.Tensor) else tuple(normals.shape)
-                raise ValueError(f"normals must have shape {tuple(xyz.shape[:2]) + (self.in_features,)}, got {got}")
-            if not torch.isfinite(normals).all():
-                raise ValueError("normals contains NaN or infinite values")
-        if xyz.shape[1] < self.min_points:
-            raise ValueError(f"the encoder needs at least {self.min_points} points per cloud "
-                             f"(n_centers of its first layer), got {xyz.shape[1]}")
-        features = normals.to(xyz.dtype) if self.in_features else None
-        for layer in self.layers:
-            xyz, features = layer(xyz, features)
-        return features[:, 0]
+        return self.forward_levels(xyz, normals)[0]
 
     def forward_levels(self, xyz: torch.Tensor, normals: torch.Tensor | None):
-        """:meth:`forward` that also returns every set abstraction level's output.
+        """The encoding (:meth:`forward`) and every set abstraction level's output.
 
-        The same computation as :meth:`forward` (the output is bit-identical),
-        for callers that reuse the per-centre features of the inner levels
-        (the local decoder of :class:`~coalesce_lite.nn.joint.JointSynthesisNet`).
+        :meth:`forward` returns the first of the two; the levels serve callers that
+        reuse the per-centre features of the inner levels (the local decoder of
+        :class:`~coalesce_lite.nn.joint.JointSynthesisNet`).
 
         Returns
         -------
