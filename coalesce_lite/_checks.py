@@ -82,6 +82,17 @@ def check_positive_float(value, name: str) -> float:
     return v
 
 
+def check_nonnegative_float(value, name: str) -> float:
+    """``value`` as a float after checking it is a finite number >= 0 (not a bool)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}") from None
+    if isinstance(value, (bool, np.bool_)) or not np.isfinite(v) or v < 0:
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    return v
+
+
 _NETWORKS = {"alignment": ("coalesce_lite.nn.alignment", "AlignmentNet"),
              "joints": ("coalesce_lite.nn.joint", "JointSynthesisNet")}
 

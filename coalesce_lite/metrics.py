@@ -46,7 +46,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ._checks import check_labels, check_mesh, check_points, check_seed, check_tau
+from ._checks import check_labels, check_mesh, check_nonnegative_float, check_points, check_seed, check_tau
 from .occupancy import contains
 from .sampling import joint_focused_samples
 from .surface import boundary_distance, sample_surface, segmentation_boundary
@@ -645,12 +645,7 @@ def loop_reach(parts, joint_mesh, threshold: float = REACH_THRESHOLD, *, names=N
     for name, part in parts.items():
         _check_trimesh(part, f"part {name!r}")
     joint_mesh = _check_trimesh(joint_mesh, "joint_mesh")
-    try:
-        threshold = float(threshold)
-    except (TypeError, ValueError):
-        raise ValueError(f"threshold must be a number >= 0, got {threshold!r}") from None
-    if not np.isfinite(threshold) or threshold < 0:
-        raise ValueError(f"threshold must be a finite number >= 0, got {threshold!r}")
+    threshold = check_nonnegative_float(threshold, "threshold")
     keys = list(parts)
     if names is not None:
         keys = [str(n) for n in names]

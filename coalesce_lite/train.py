@@ -81,7 +81,7 @@ import torch
 from data_gen.io import atomic_write
 
 from . import losses
-from ._checks import check_positive_float, check_positive_int, check_seed
+from ._checks import check_nonnegative_float, check_positive_float, check_positive_int, check_seed
 from .checkpoint import CONFIGS, CheckpointError, check_device, read_checkpoint, save_checkpoint
 from .nn.pointnet2 import IndexCache, cache_indices
 from .training_data import N_TARGET, REPEAT_BARS, AlignmentData, JointData, open_training_dataset
@@ -748,12 +748,7 @@ def train_joints(data, *, config="lite", epochs=DEFAULT_JOINT_EPOCHS, batch_size
     if queries > train_data.n_stored:
         raise ValueError(f"queries = {queries} exceeds the {train_data.n_stored} occupancy samples "
                          f"stored per shape in {str(dataset.folder)!r}")
-    try:
-        alpha = float(alpha)
-    except (TypeError, ValueError):
-        raise ValueError(f"alpha must be a number, got {alpha!r}") from None
-    if not np.isfinite(alpha) or alpha < 0:
-        raise ValueError(f"alpha must be a finite number >= 0, got {alpha!r}")
+    alpha = check_nonnegative_float(alpha, "alpha")
     settings = {"epochs": list(epochs), "batch_size": batch_size, "queries": queries,
                 "frame": frame, "alpha": alpha, "seed": seed, "repeat_bars": int(repeat_bars)}
 
