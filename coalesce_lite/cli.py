@@ -1,15 +1,17 @@
 """The ``coalesce-lite`` command line.
 
     coalesce-lite demo [--out DIR]
-    coalesce-lite data build --category chair --count N --out DIR
+    coalesce-lite data build --category chair --count N --out DIR [--families F1,F2] [--balance joints]
     coalesce-lite data derive --baseline uneroded|whole --from DIR --out DIR2
     coalesce-lite train alignment|joints --category chair --data DIR [--epochs ...] [--out PATH]
                                          [--frame joint|object] [--alpha A] [--decoder imnet|local]
     coalesce-lite evaluate alignment|joints --data DIR [--model PATH] [--out FILE.json]
     coalesce-lite evaluate --category chair|mug --protocol gt|sine|jitter|mixed [--count N]
-                           [--no-baselines]
+                           [--family F] [--no-baselines]
     coalesce-lite export CHECKPOINT [--out PATH]
     coalesce-lite assemble seat=a.obj back=b.ply leg=c.stl --category chair -o out.glb [--png out.png]
+    coalesce-lite assemble seat=chair_a.obj#seat leg=chair_b.ply#leg --category chair -o out.obj
+    coalesce-lite assemble --from chair_a.obj --category chair -o out.obj
 """
 from __future__ import annotations
 
@@ -49,6 +51,9 @@ def _parser() -> argparse.ArgumentParser:
     build.add_argument("--families", default="classic",
                        help="comma-separated design families to draw from (default: %(default)s; "
                             "see data_gen.FAMILIES)")
+    build.add_argument("--balance", default="none", choices=["none", "joints"],
+                       help="joints: give every joint (part label) an equal share of the "
+                            "joint-focused samples (default: %(default)s)")
 
     derive = dsub.add_parser("derive", help="derive a trained baseline's dataset from the method's "
                              "(coalesce_lite.baselines)")
@@ -139,10 +144,25 @@ def _parser() -> argparse.ArgumentParser:
     asm = sub.add_parser("assemble", help="assemble eroded parts into one mesh with the shipped networks",
                          description="Place the parts with the alignment network, synthesise the "
                                      "joints, optimise them at test time, extract and stitch: one "
-                                     "mesh. The output is written only when the assembly succeeded.")
-    asm.add_argument("parts", nargs="+", metavar="PART=FILE",
+                                     "mesh. The output is written only when the assembly succeeded. "
+                                     "A part is either a mesh of that part alone, used as it is "
+                                     "(PART=FILE: erode it beforehand), or a part of a whole "
+                                     "labelled shape, eroded here as the training shapes were "
+                                     "(PART=FILE#LABEL, --from FILE). Labelled shapes: an OBJ whose "
+                                     "groups or objects are the parts (g seat), a PLY with a face "
+                                     "property label, part or segment (numbered as the category "
+                                     "lists its parts: chair back, seat, leg, arm; mug body, handle), "
+                                     "a folder of part files named by part (seat.obj, leg.stl), or a "
+                                     "mesh with a label file NAME_labels.txt next to it (a part name "
+                                     "line, then a line of its face numbers from 1, per part).")
+    asm.add_argument("parts", nargs="*", metavar="PART=FILE[#LABEL]",
                      help="a part name of the category and a mesh file trimesh reads "
-                          "(OBJ, PLY, STL, OFF, GLB, ...), e.g. seat=a.obj")
+                          "(OBJ, PLY, STL, OFF, GLB, ...) holding that part alone, already eroded, "
+                          "e.g. seat=a.obj; or FILE#LABEL: the part LABEL of a labelled shape, "
+                          "eroded here, e.g. seat=chair_a.obj#seat leg=chair_b.ply#leg")
+    asm.add_argument("--from", dest="from_file", default=None, metavar="FILE",
+                     help="take every part of this labelled shape (a file or folder as for "
+                          "FILE#LABEL); parts given as PART=... replace its parts of that name")
     asm.add_argument("--category", required=True, choices=["chair", "mug"])
     asm.add_argument("-o", "--out", required=True,
                      help="output mesh; the format follows the extension (.obj .ply .stl .off .glb)")
@@ -158,14 +178,24 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _part_files(items) -> dict:
+    """``PART=FILE`` and ``PART=FILE#LABEL`` items as ``{part: (file, label or None)}``."""
+    from pathlib import Path
+
     files = {}
     for item in items:
         name, sep, path = item.partition("=")
         if not sep or not name or not path:
-            raise ValueError(f"parts are given as NAME=FILE (e.g. seat=a.obj), got {item!r}")
+            raise ValueError(f"parts are given as NAME=FILE or NAME=FILE#LABEL (e.g. seat=a.obj, "
+                             f"seat=chair.obj#seat), got {item!r}")
         if name in files:
             raise ValueError(f"part {name!r} is given twice")
-        files[name] = path
+        label = None
+        if "#" in path and not Path(path).exists():     # a file whose name has a '#' stays whole
+            path, _, label = path.rpartition("#")
+            if not path or not label:
+                raise ValueError(f"{item!r}: NAME=FILE#LABEL needs a file before the '#' and a part "
+                                 "label after it (e.g. seat=chair.obj#seat)")
+        files[name] = (path, label)
     return files
 
 
@@ -175,19 +205,45 @@ def _assemble(args) -> int:
     import data_gen
 
     from .assembly import assemble
-    from .meshio import WRITE_FORMATS, load_mesh, save_mesh
+    from .meshio import WRITE_FORMATS, load_mesh, load_parts, save_mesh
     files = _part_files(args.parts)
+    if not files and args.from_file is None:
+        raise ValueError("no parts: give them as PART=FILE or PART=FILE#LABEL, or take every part "
+                         "of a labelled shape with --from FILE")
     names = data_gen.PART_NAMES[args.category]
     unknown = [n for n in files if n not in names]
     if unknown:
         raise ValueError(f"unknown part name(s) {unknown} for a {args.category}: its parts are {list(names)}")
+    for name, (path, label) in files.items():
+        if label is not None and label not in names:
+            raise ValueError(f"{name}={path}#{label}: unknown part label {label!r} for a "
+                             f"{args.category}: its parts are {list(names)}")
     out = Path(args.out)
     if out.suffix.lower().lstrip(".") not in WRITE_FORMATS:
         raise ValueError(f"cannot write {out.name!r}: the output format follows the extension, one of "
                          + ", ".join("." + f for f in WRITE_FORMATS))
     if args.png is not None and Path(args.png).suffix.lower() != ".png":
         raise ValueError(f"--png must name a .png file, got {args.png!r}")
-    parts = {name: load_mesh(path, f"part {name!r}") for name, path in files.items()}
+    # labelled shapes: each read and eroded once, however many of its parts are taken
+    wanted = {}
+    for path, label in files.values():
+        if label is not None:
+            wanted.setdefault(Path(path), set()).add(label)
+    if args.from_file is not None:
+        wanted[Path(args.from_file)] = None                     # all of its parts
+    shapes = {path: load_parts(path, args.category, parts=None if labels is None else sorted(labels))
+              for path, labels in wanted.items()}
+    parts = dict(shapes[Path(args.from_file)]) if args.from_file is not None else {}
+    for name, (path, label) in files.items():
+        if label is None:
+            parts[name] = load_mesh(path, f"part {name!r}")     # used as given: eroded already
+        elif label not in shapes[Path(path)]:
+            raise ValueError(f"{name}={path}#{label}: {Path(path).name!r} has no part {label!r} left "
+                             f"after erosion; it has {sorted(shapes[Path(path)])}")
+        else:
+            parts[name] = shapes[Path(path)][label]
+    if not parts:
+        raise ValueError(f"{args.from_file!r} has no part left after erosion")
     result = assemble(parts, args.category, align=not args.no_align, tto_rounds=args.tto_rounds,
                       resolution=args.resolution, seed=args.seed, device=args.device, progress=True)
     picture = None
@@ -352,7 +408,8 @@ def main(argv=None) -> int:
                                         tau=args.tau, n_samples=args.samples,
                                         resolution=args.resolution, shapes_only=args.shapes_only,
                                         overwrite=args.overwrite,
-                                        families=tuple(f.strip() for f in args.families.split(",")))
+                                        families=tuple(f.strip() for f in args.families.split(",")),
+                                        balance=args.balance)
             print(f"{len(ds)} {args.category} shapes in {args.out} "
                   f"({len(ds.train)} train, {len(ds.test)} test; configuration {ds.config_hash})")
         elif args.command == "data" and args.data_command == "derive":
