@@ -110,3 +110,11 @@ def check_network(net, kind: str, category=None, name: str = "net"):
         raise ValueError(f"{name} is a {net.category!r} {kind} network, but the parts are {category!r}: "
                          f"use the {kind} network of the parts' category")
     return net
+
+
+def check_category(category) -> str:
+    """``category`` if it is one of ``data_gen.CATEGORIES``, else a ValueError naming them."""
+    import data_gen
+    if category not in data_gen.CATEGORIES:
+        raise ValueError(f"category must be one of {list(data_gen.CATEGORIES)}, got {category!r}")
+    return category

@@ -75,8 +75,8 @@ from ._checks import check_network, check_positive_int, check_seed
 from .erosion import boundary_loops
 from .surface import boundary_distance
 
-__all__ = ["Assembly", "assemble", "part_points", "part_clouds", "parts_from", "loop_gaps", "loop_distances",
-           "N_POINTS", "N_LOCAL", "MAX_COORDINATE", "TTO_DEFAULTS"]
+__all__ = ["Assembly", "assemble", "tto_settings", "part_points", "part_clouds", "parts_from", "loop_gaps",
+           "loop_distances", "N_POINTS", "N_LOCAL", "MAX_COORDINATE", "TTO_DEFAULTS"]
 
 #: Points per part fed to the networks, and the local-branch prefix (nearest the joint).
 N_POINTS = 2048
@@ -417,7 +417,7 @@ def loop_distances(parts, joint_mesh) -> dict:
 
 # ----------------------------------------------------------------------------- the pipeline
 
-_TTO_OPTIONS = ("lr_transform", "lr_decoder", "betas", "lam", "n")
+_TTO_OPTIONS = ("lr_transform", "lr_decoder", "betas", "lam", "n", "schedule")
 #: The TTO step sizes ``assemble`` uses unless told otherwise: a tenth of the paper's for the
 #: transforms (0.002) and 0.3 of its 1e-4 for the decoder. Chosen on *training* shapes by
 #: ``benchmarks/tto_validation.py`` (lowest mean stitched Chamfer distance over 4 chairs and 4 mugs
@@ -425,7 +425,8 @@ _TTO_OPTIONS = ("lr_transform", "lr_decoder", "betas", "lam", "n")
 TTO_DEFAULTS = {"lr_transform": 2e-4, "lr_decoder": 3e-5}
 
 
-def _tto_options(options) -> dict:
+def tto_settings(options=None) -> dict:
+    """The TTO keyword arguments of :func:`assemble`: ``options`` over :data:`TTO_DEFAULTS`, checked."""
     if options is None:
         return dict(TTO_DEFAULTS)
     if not isinstance(options, dict) or any(k not in _TTO_OPTIONS for k in options):
@@ -508,7 +509,7 @@ def assemble(parts, category, *, model=None, align: bool = True, tto_rounds: int
         names = _check_category(category)
         meshes = _check_parts(parts, names, bool(align))
         tto_rounds = check_positive_int(tto_rounds, "tto_rounds", minimum=0)
-        tto_kwargs = _tto_options(tto_options)
+        tto_kwargs = tto_settings(tto_options)
         resolution = check_positive_int(resolution, "resolution", minimum=2)
         seed = check_seed(seed)
         try:

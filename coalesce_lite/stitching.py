@@ -66,6 +66,8 @@ loop wins, ties broken by the lower mean ``D``.
 """
 from __future__ import annotations
 
+import math
+
 import time
 from dataclasses import dataclass, field
 
@@ -243,6 +245,13 @@ class _Joint:
         self.vertices = verts
         self.tree = cKDTree(verts[used])
 
+    def lists(self):
+        """Vertices, normals (lists of 3-lists of floats) and 1-rings (list of lists), made once."""
+        if getattr(self, "_lists", None) is None:
+            self._lists = (self.vertices.tolist(), self.normals.tolist(),
+                           [self.neighbours[a:b].tolist() for a, b in zip(self.indptr[:-1], self.indptr[1:])])
+        return self._lists
+
     def adjacent(self, a: int, b: int) -> bool:
         return (min(a, b), max(a, b)) in self.edges
 
@@ -303,23 +312,38 @@ def _walk(sv, sn, joint: _Joint, r: int, max_distance: float):
     if dist > max_distance:
         return f"the joint vertex closest to part-loop vertex {r} is {dist:.3g} away (> max_distance {max_distance:g})"
     walk, targets = [current], [r]
-    verts, normals, indptr, neighbours = joint.vertices, joint.normals, joint.indptr, joint.neighbours
+    verts, normals, rings = joint.lists()
     max_moves = len(verts)
+    sqrt = math.sqrt
+
+    def cost(v, px, py, pz, qx, qy, qz):
+        # loop_cost in plain floats (the same operations in the same order as the numpy
+        # form, so the same bits): this loop is most of the stitching time, and numpy's
+        # per-call overhead on 3-vectors dominated it
+        x, y, z = verts[v]
+        a, b, c = normals[v]
+        dx, dy, dz = x - px, y - py, z - pz
+        return sqrt(dx * dx + dy * dy + dz * dz) * (2.0 - (a * qx + b * qy + c * qz))
+
     for step in range(1, n + 1):
         t = (r + step) % n
-        p, pn = sv[t], sn[t]
-        # loop_cost inlined (same arithmetic): this loop is most of the stitching time
-        best = float(np.sqrt(np.sum((verts[current] - p) ** 2)) * (2.0 - np.sum(normals[current] * pn)))
+        px, py, pz = (float(v) for v in sv[t])
+        qx, qy, qz = (float(v) for v in sn[t])
+        best = cost(current, px, py, pz, qx, qy, qz)
         for _ in range(max_moves):
-            ring = neighbours[indptr[current]:indptr[current + 1]]
-            cost = np.sqrt(np.sum((verts[ring] - p) ** 2, axis=1)) * (2.0 - np.sum(normals[ring] * pn, axis=1))
-            k = int(np.argmin(cost))            # first of the lowest; staying put wins ties
-            if not cost[k] < best:
+            k, low = -1, best
+            for u in rings[current]:            # first of the lowest; staying put wins ties
+                c = cost(u, px, py, pz, qx, qy, qz)
+                if c < low:
+                    k, low = u, c
+            if k < 0:
                 break
-            best, current = float(cost[k]), int(ring[k])
+            best, current = low, k
             walk.append(current)
             targets.append(t)
-        dist = float(np.sqrt(np.sum((verts[current] - p) ** 2)))
+        x, y, z = verts[current]
+        dx, dy, dz = x - px, y - py, z - pz
+        dist = sqrt(dx * dx + dy * dy + dz * dz)
         if dist > max_distance:
             return (f"the walk from part-loop vertex {r} ended {dist:.3g} away from part-loop vertex {t} "
                     f"(> max_distance {max_distance:g})")

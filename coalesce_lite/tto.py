@@ -95,7 +95,7 @@ import torch
 from ._checks import check_network, check_positive_float, check_positive_int, check_seed
 from .nn.pointnet2 import reuse_farthest_points
 
-__all__ = ["N_MATCH", "ROUNDS", "LR_TRANSFORM", "LR_DECODER", "BETAS", "LAMBDA", "TTOResult",
+__all__ = ["N_MATCH", "ROUNDS", "LR_TRANSFORM", "LR_DECODER", "BETAS", "LAMBDA", "SCHEDULES", "TTOResult",
            "match_points_from_parts", "tto_objective", "test_time_optimize"]
 
 #: Size of N(J), the near-joint points of the matching objective (paper: 1024).
@@ -109,6 +109,8 @@ LR_DECODER = 1e-4
 BETAS = (0.5, 0.999)
 #: Offset along the normal of the matching queries (paper: 0.005).
 LAMBDA = 0.005
+#: Step-size schedules over the rounds: the paper's constant steps, or a cosine decay to 0.
+SCHEDULES = ("constant", "cosine")
 
 
 # ----------------------------------------------------------------------------- checks
@@ -421,6 +423,17 @@ class _Adam:
             p.addcdiv_(m, denom, value=-self.lr / c1)
 
 
+def _lr_factor(schedule: str, k: int, rounds: int) -> float:
+    """Step-size factor of round ``k`` of ``rounds``: 1 (``"constant"``) or a cosine from 1 to near 0.
+
+    >>> [round(_lr_factor("cosine", k, 4), 3) for k in range(4)]
+    [1.0, 0.854, 0.5, 0.146]
+    """
+    if schedule == "constant":
+        return 1.0
+    return 0.5 * (1.0 + np.cos(np.pi * k / rounds))
+
+
 def _place(points, centers, scale, translation):
     """Transformed points (1, P, N, 3); exactly ``points`` at the identity."""
     return points + (scale - 1.0)[None, :, None, None] * (points - centers[None, :, None, :]) \
@@ -430,7 +443,8 @@ def _place(points, centers, scale, translation):
 def test_time_optimize(net, points, normals, present, *, rounds: int = ROUNDS,
                        lr_transform: float = LR_TRANSFORM, lr_decoder: float = LR_DECODER,
                        betas=BETAS, lam: float = LAMBDA, n: int = N_MATCH, seed: int = 0,
-                       category=None, device="cpu", progress: bool = False) -> TTOResult:
+                       schedule: str = "constant", category=None, device="cpu",
+                       progress: bool = False) -> TTOResult:
     """Alternate Adam on the part transforms and on the decoder weights (paper 3.3).
 
     Step ``2k`` (phase "transform") moves the per-part scales and translations
@@ -492,6 +506,8 @@ def test_time_optimize(net, points, normals, present, *, rounds: int = ROUNDS,
     lam = check_positive_float(lam, "lam")
     n = check_positive_int(n, "n")
     seed = check_seed(seed)
+    if schedule not in SCHEDULES:
+        raise ValueError(f"schedule must be one of {list(SCHEDULES)}, got {schedule!r}")
     try:
         device = torch.device(device)
     except (TypeError, RuntimeError):
@@ -530,6 +546,8 @@ def test_time_optimize(net, points, normals, present, *, rounds: int = ROUNDS,
         history = []
         bar = tqdm(range(2 * rounds), desc="test-time optimisation", leave=False, disable=not progress)
         for step in bar:
+            factor = _lr_factor(schedule, step // 2, rounds)
+            opt_t.lr, opt_d.lr = lr_transform * factor, lr_decoder * factor
             if step % 2 == 0:                    # transforms move, decoder frozen
                 loss = _match_l1(model, placed, z, nrm, part, point, lam)
                 opt_t.zero_grad(set_to_none=True)

@@ -202,6 +202,7 @@ def _bad_cases(pp, mug, chair):
         (mug, dict(ok, lr_decoder=float("nan")), "lr_decoder must be a positive"),
         (mug, dict(ok, betas=(1.0, 0.999)), "betas"),
         (mug, dict(ok, lam=-0.005), "lam must be a positive"),
+        (mug, dict(ok, schedule="linear"), "schedule must be one of"),
     ]
 
 
@@ -243,3 +244,17 @@ def test_result_apply_moves_a_mesh_like_its_points(shipped):
     assert np.allclose(moved.vertices, r.points[1], atol=1e-5)              # float32 points, float64 mesh
     with pytest.raises(ValueError, match="part"):
         r.apply(cloud, 2)
+
+
+def test_cosine_schedule_shrinks_the_steps_and_constant_is_the_default(shipped):
+    net, pp = shipped["mug"]
+    args = (net, pp.points, pp.normals, pp.present)
+    plain = tto.test_time_optimize(*args, rounds=3)
+    constant = tto.test_time_optimize(*args, rounds=3, schedule="constant")
+    cosine = tto.test_time_optimize(*args, rounds=3, schedule="cosine")
+    assert [h["objective"] for h in plain.history] == [h["objective"] for h in constant.history]
+    # the first round has the full step, so the first transform step is the same ...
+    assert cosine.history[1]["objective"] == plain.history[1]["objective"]
+    # ... and the later, smaller steps move the parts less
+    assert np.abs(cosine.translation).sum() < np.abs(plain.translation).sum()
+    assert [round(tto._lr_factor("cosine", k, 4), 6) for k in range(4)] == [1.0, 0.853553, 0.5, 0.146447]
