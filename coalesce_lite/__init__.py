@@ -7,7 +7,7 @@ erosion   : point erosion (network inputs) and mesh erosion with boundary loops
 occupancy : exact inside/outside tests for watertight meshes
 sampling  : joint-focused occupancy samples (paper section 3.2)
 viz       : headless renders and figures (imported on demand: ``coalesce_lite.viz``)
-versions  : installed package versions against ``requirements.lock`` (notebook 00)
+versions  : this library's version; installed package versions against ``requirements.lock``
 
 Learning (imported on demand, they load torch)
 ---------------------------------------------
@@ -15,7 +15,7 @@ nn        : PointNet++ encoders, the alignment and joint synthesis networks
 losses    : L_mse, L_match, EMD, Chamfer
 train     : the training loops (``coalesce-lite train``); checkpoint: saving/loading
 pretrained: the shipped networks (``load_pretrained``) and ``export_pretrained``
-metrics   : alignment errors and joint-volume IoU (``coalesce-lite evaluate``)
+network_metrics : alignment errors and joint-volume IoU of a network on a dataset split
 
 Assembly (``assemble`` is re-exported here; torch loads on its first call)
 -------------------------------------------------------------------------
@@ -23,12 +23,23 @@ tto        : test-time optimisation of part transforms and decoder (paper 3.3)
 extraction : coarse-to-fine field evaluation and marching cubes (paper 3.4)
 stitching  : Poisson stitching: loop matching, cutting, blending, the closing ring, caps
 assembly   : ``assemble(parts, category)``: align, synthesise, optimise, extract, stitch
-meshio     : ``load_mesh`` / ``save_mesh`` (``coalesce-lite assemble``)
+meshio     : ``load_mesh`` / ``save_mesh``, labelled meshes (``coalesce-lite assemble``)
 
-Evaluation (in progress)
-------------------------
-metrics    : also ``chamfer_distance`` and ``light_field_distance``
+Evaluation
+----------
+metrics    : Chamfer and light field distances, joint-volume probes, pieces and loop reach
 lightfield : the light field descriptor (Chen et al. 2003)
+evaluation : the paper's protocols on held-out shapes (``coalesce-lite evaluate --protocol``)
+baselines  : the trained and untrained baselines of the tables
+recovery   : does test-time optimisation put a displaced part back?
+
+Layers
+------
+:data:`LAYERS` lists the modules from the bottom up. A module may import modules of its
+own layer and of the layers below it, never of a layer above, and no private (``_name``)
+name of another module; ``tests/test_layering.py`` reads every import and checks this.
+So the geometry never loads torch, the measures do not run networks, and the networks
+know nothing of assembly or evaluation.
 """
 from .surface import SurfaceSamples, sample_surface, segmentation_boundary, boundary_distance
 from .erosion import PartPoints, erode, erode_points, boundary_loops
@@ -41,4 +52,18 @@ __all__ = [
     "PartPoints", "erode", "erode_points", "boundary_loops",
     "contains", "JointSamples", "joint_focused_samples", "Assembly", "assemble",
 ]
-__version__ = "0.1.0"
+from .versions import __version__
+
+#: The package's layers, bottom first: ``(name, modules)``. See the module docstring.
+LAYERS = (
+    ("base", ("_checks", "versions", "exercises", "losses")),
+    ("geometry", ("surface", "occupancy", "lightfield", "topology")),
+    ("stages", ("erosion", "sampling", "stitching")),
+    ("measures", ("metrics",)),
+    ("networks", ("nn.pointnet2", "nn.joint", "nn.alignment", "nn", "checkpoint", "pretrained")),
+    ("learning", ("data", "training_data", "train", "tto", "extraction")),
+    ("assembly", ("assembly",)),
+    ("evaluation", ("network_metrics", "evaluation", "baselines", "recovery", "meshio", "viz",
+                    "demo")),
+    ("interface", ("cli",)),
+)

@@ -93,25 +93,6 @@ def check_nonnegative_float(value, name: str) -> float:
     return v
 
 
-_NETWORKS = {"alignment": ("coalesce_lite.nn.alignment", "AlignmentNet"),
-             "joints": ("coalesce_lite.nn.joint", "JointSynthesisNet")}
-
-
-def check_network(net, kind: str, category=None, name: str = "net"):
-    """``net`` after checking it is an AlignmentNet (``kind="alignment"``) or a
-    JointSynthesisNet (``"joints"``), of ``category`` when one is given."""
-    import importlib
-
-    module, cls = _NETWORKS[kind]
-    if not isinstance(net, getattr(importlib.import_module(module), cls)):
-        raise ValueError(f"{name} must be a {cls} (load_pretrained({kind!r}, category)), "
-                         f"got {type(net).__name__}")
-    if category is not None and net.category != category:
-        raise ValueError(f"{name} is a {net.category!r} {kind} network, but the parts are {category!r}: "
-                         f"use the {kind} network of the parts' category")
-    return net
-
-
 def check_category(category) -> str:
     """``category`` if it is one of ``data_gen.CATEGORIES``, else a ValueError naming them."""
     import data_gen

@@ -71,7 +71,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
-from ._checks import check_network, check_positive_int, check_seed
+from ._checks import check_positive_int, check_seed
+from .nn import check_network
 from .erosion import boundary_loops
 from .surface import boundary_distance
 

@@ -124,7 +124,7 @@ def baseline_extras(variant: str, source):
     """
     from . import erosion
     from .data import N_LOCAL, N_POINTS, N_SURFACE
-    from .training_data import _read
+    from .training_data import read_arrays
 
     variant = _variant(variant)
     base = dict(source.config["extras_config"])
@@ -135,7 +135,7 @@ def baseline_extras(variant: str, source):
         if not 0 <= i < len(source):
             raise ValueError(f"shape seed {shape.seed} is not in the source dataset "
                              f"{str(source.folder)!r} (seeds {first} to {first + len(source) - 1})")
-        out = _read(source.paths[i], _COPIED, source.config_hash)
+        out = read_arrays(source, i, _COPIED)
         if variant == "uneroded":
             pp = erosion.erode_points(shape.mesh, shape.face_labels, shape.part_names,
                                       n_surface=N_SURFACE, n_points=N_POINTS, n_local=N_LOCAL,

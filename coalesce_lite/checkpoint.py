@@ -19,7 +19,7 @@ key                    meaning
 ``part_names``         list of str, the network's part order
 ``config``             network size, ``"lite"`` or ``"paper"``
 ``data_config_hash``   configuration hash of the training dataset
-``library_version``    ``coalesce_lite.__version__`` at saving time
+``library_version``    ``__version__`` at saving time
 ``epoch``              completed epochs (all stages together for joints)
 ``settings``           training arguments (epochs, seed, batch size, ...)
 ``history``            list of per-epoch loss rows (the CSV, as dicts)
@@ -159,8 +159,8 @@ def save_checkpoint(path, model, *, metadata) -> Path:
                              f"{model.decoder_kind!r} decoder")
     metadata = _check_metadata(metadata)
     if "library_version" not in metadata:
-        import coalesce_lite
-        metadata["library_version"] = coalesce_lite.__version__
+        from .versions import __version__
+        metadata["library_version"] = __version__
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)

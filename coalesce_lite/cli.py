@@ -304,7 +304,7 @@ def _evaluate(args) -> int:
         raise ValueError("evaluate needs a kind (alignment or joints) with --data DIR, "
                          "or --category and --protocol")
 
-    from . import metrics
+    from . import network_metrics
     from .checkpoint import load_checkpoint
     from .pretrained import load_pretrained
     from .training_data import open_training_dataset
@@ -319,9 +319,9 @@ def _evaluate(args) -> int:
     torch.set_num_threads(args.threads)
     try:
         if args.kind == "alignment":
-            result = metrics.evaluate_alignment(model, dataset, split=args.split)
+            result = network_metrics.evaluate_alignment(model, dataset, split=args.split)
         else:
-            result = metrics.evaluate_joints(model, dataset, split=args.split, limit=args.limit)
+            result = network_metrics.evaluate_joints(model, dataset, split=args.split, limit=args.limit)
     finally:
         torch.set_num_threads(threads)
     summary = {k: v for k, v in result.items() if k != "per_shape"}

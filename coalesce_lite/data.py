@@ -63,9 +63,9 @@ N_SURFACE = 16384   # dense surface samples that erode_points draws from
 
 
 def _version(module) -> str:
-    import coalesce_lite
+    from .versions import __version__
     return str(getattr(module, "VERSION", None) or getattr(module, "__version__", None)
-               or coalesce_lite.__version__)
+               or __version__)
 
 
 def training_extras(tau: float, n_samples: int, resolution: int, balance: str = "none"):

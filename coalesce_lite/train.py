@@ -17,26 +17,17 @@
          L_match, lr 3e-4 and 1e-4 for the last quarter (paper: 80 epochs,
          1e-4).
 
-Where this differs from the paper, and why (measured on 1600 training mugs,
-60 test mugs, 5 minutes of training from the same start; test L_mse, and IoU
-in the dilated joint volume):
+Where this differs from the paper (the measurements behind each choice are in
+``coalesce_lite/pretrained/README.md``, "Training choices"):
 
-* Batches of 4 shapes with 2048 random queries each, redrawn every epoch,
-  instead of one shape with all its queries: on this CPU a step of 4 x 2048
-  costs about what one of 1 x 16384 does, and sees four shapes. With batch 1
-  and the paper's lr 1e-4 the mug decoder had plateaued at L_mse 0.19 (a
-  constant predictor scores 0.23) after 4 + 4 epochs of 240 mugs.
-* Stage-iii lr 3e-4 rather than 1e-4, chosen between 3e-4 and 1e-3 (1e-3
-  reached lower losses early but was noisy: 0.134 to 0.154 between
-  evaluations); the last quarter at 1e-4 settles it. 1e-4 throughout was
-  not tried in this set-up.
-* The joint frame of :class:`~coalesce_lite.nn.joint.JointSynthesisNet`
-  (origin at the joint centre): L_mse 0.148 against 0.165, IoU 0.72 against
-  0.61, both runs with 1600 mugs.
-* More shapes: with 240 training mugs the test L_mse stopped at 0.177 while
-  the training loss kept falling; with 1600 it went on down (0.165 after the
-  same 5 minutes). Procedural data is cheap, so the mug model trains on
-  2000 generated mugs.
+* batches of 4 shapes with 2048 random queries each, redrawn every epoch, instead
+  of one shape with all its queries: on a CPU a step of 4 x 2048 costs about what
+  one of 1 x 16384 does, and sees four shapes;
+* stage-iii lr 3e-4, with 1e-4 for the last quarter, instead of 1e-4 throughout;
+* the joint frame of :class:`~coalesce_lite.nn.joint.JointSynthesisNet` (origin at
+  the joint centre) by default;
+* thousands of generated shapes rather than hundreds: procedural data is cheap,
+  and with few shapes the test loss stops falling early.
 
 Both loops compute the PointNet++ sampling and grouping indices of each
 part cloud once and look them up in later epochs (``index_cache``;
@@ -54,15 +45,15 @@ back, and since every epoch's randomness depends only on ``(seed, epoch)``,
 the resumed run computes the same losses as an uninterrupted one (on the
 same device and thread count).
 
-Default epoch counts are sized for this course's 2-core CPU, not for the
-paper. Use one torch thread on a shared machine (with two, epochs ran 2 to
-30 times slower when the other core was busy). The shipped networks, their
+Default epoch counts are sized for a 2-core CPU, not for the paper. Use one
+torch thread on a shared machine (two threads contend with whatever else runs;
+``benchmarks/README.md`` has the timings). The shipped networks, their
 commands and their measured times are listed in
 ``coalesce_lite/pretrained/README.md``; ``benchmarks/training_times.py``
 prints the per-stage times from their logs.
 
 >>> from coalesce_lite.train import train_alignment
->>> run = train_alignment("/work/data/mug", epochs=2, out="runs/mug_alignment.pt")  # doctest: +SKIP
+>>> run = train_alignment("data/mug", epochs=2, out="runs/mug_alignment.pt")          # doctest: +SKIP
 >>> run.history[-1]["train_loss"] < run.history[0]["train_loss"]                      # doctest: +SKIP
 True
 """
@@ -274,11 +265,11 @@ class _Log:
 
 
 def _metadata(kind, dataset, config, settings) -> dict:
-    import coalesce_lite
+    from .versions import __version__
     meta = {"kind": kind, "category": dataset.category,
             "part_names": list(_part_names(dataset)), "config": config,
             "data_config_hash": dataset.config_hash, "data_folder": str(dataset.folder),
-            "library_version": coalesce_lite.__version__, "settings": settings}
+            "library_version": __version__, "settings": settings}
     baseline = dataset.config["extras_config"].get("baseline")
     if baseline is not None:               # a dataset of coalesce_lite.baselines
         meta["baseline"] = baseline
@@ -368,11 +359,11 @@ def mean_transform(dataset):
     scale : (P,) float64
         Mean bbox diagonal (0.5 for a part no training shape has).
     """
-    from .training_data import _read
+    from .training_data import read_arrays
     P = len(_part_names(dataset))
     t_sum, s_sum, count = np.zeros((P, 3)), np.zeros(P), np.zeros(P)
     for i in dataset.train_indices:
-        a = _read(dataset.paths[i], ("part_points", "present"), dataset.config_hash)
+        a = read_arrays(dataset, i, ("part_points", "present"))
         for p in np.flatnonzero(a["present"]):
             pts = a["part_points"][p].astype(np.float64)
             t_sum[p] += pts.mean(axis=0)
@@ -460,7 +451,7 @@ def train_alignment(data, *, config="lite", epochs=DEFAULT_ALIGNMENT_EPOCHS, bat
 
     Examples
     --------
-    >>> run = train_alignment("/work/data/chair", epochs=20, out="runs/chair_alignment.pt")  # doctest: +SKIP
+    >>> run = train_alignment("data/chair", epochs=20, out="runs/chair_alignment.pt")  # doctest: +SKIP
     """
     from tqdm.auto import tqdm
     from .nn.alignment import AlignmentNet
@@ -728,7 +719,7 @@ def train_joints(data, *, config="lite", epochs=DEFAULT_JOINT_EPOCHS, batch_size
 
     Examples
     --------
-    >>> run = train_joints("/work/data/mug", epochs=(2, 2, 2), out="runs/mug_joints.pt")  # doctest: +SKIP
+    >>> run = train_joints("data/mug", epochs=(2, 2, 2), out="runs/mug_joints.pt")  # doctest: +SKIP
     >>> [row["stage"] for row in run.history]                                             # doctest: +SKIP
     ['pretrain', 'pretrain', 'mse', 'mse', 'full', 'full']
     """

@@ -11,7 +11,7 @@ that the rare bar backs weigh as much as the common styles. Test splits are
 never repeated, and mugs have no such style.
 
 >>> import data_gen
->>> ds = data_gen.load_dataset("/work/data/mug")                 # doctest: +SKIP
+>>> ds = data_gen.load_dataset("data/mug")                 # doctest: +SKIP
 >>> item = AlignmentData(ds)[0]                                   # doctest: +SKIP
 >>> item["points"].shape, item["translation"].shape               # doctest: +SKIP
 (torch.Size([2, 2048, 3]), torch.Size([2, 3]))
@@ -29,7 +29,7 @@ import data_gen
 from ._checks import check_seed
 from .nn.alignment import normalize_parts
 
-__all__ = ["AlignmentData", "JointData", "open_training_dataset", "part_surface_points",
+__all__ = ["AlignmentData", "JointData", "open_training_dataset", "part_surface_points", "read_arrays",
            "REPEAT_BARS", "N_TARGET"]
 
 #: How often a bar-back chair appears in the training split (paper: 4).
@@ -96,6 +96,31 @@ def _read(path: Path, keys, expected_hash: str) -> dict:
                          f"run the dataset build again to repair it") from None
 
 
+def read_arrays(dataset, index: int, keys) -> dict:
+    """Some arrays of one shape file of a training dataset, checked against its configuration.
+
+    Parameters
+    ----------
+    dataset : data_gen.Dataset
+        A dataset built by :func:`coalesce_lite.data.build_training_dataset`.
+    index : int
+        Position of the shape in the dataset (``dataset.paths[index]``).
+    keys : sequence of str
+        Names of the ``.npz`` members to read (only these are loaded).
+
+    Returns
+    -------
+    dict of str to ndarray
+
+    Raises
+    ------
+    ValueError
+        A member is missing, the file's configuration hash is not the manifest's, or the file
+        cannot be read (the message says to rebuild).
+    """
+    return _read(dataset.paths[index], tuple(keys), dataset.config_hash)
+
+
 def _items(dataset, split: str, repeat_bars: int) -> list:
     if split not in ("train", "test"):
         raise ValueError(f"split must be 'train' or 'test', got {split!r}")
@@ -149,7 +174,7 @@ class AlignmentData(torch.utils.data.Dataset):
 
     Examples
     --------
-    >>> data = AlignmentData("/work/data/chair")                   # doctest: +SKIP
+    >>> data = AlignmentData("data/chair")                   # doctest: +SKIP
     >>> len(data) > len(data.dataset.train)     # bar backs repeated   # doctest: +SKIP
     True
     """
@@ -255,7 +280,7 @@ class JointData(torch.utils.data.Dataset):
 
     Examples
     --------
-    >>> data = JointData("/work/data/mug", n_queries=2048)         # doctest: +SKIP
+    >>> data = JointData("data/mug", n_queries=2048)         # doctest: +SKIP
     >>> data.set_epoch(3)                                          # doctest: +SKIP
     >>> data[0]["sample_points"].shape                             # doctest: +SKIP
     torch.Size([2048, 3])

@@ -92,7 +92,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ._checks import check_network, check_positive_float, check_positive_int, check_seed
+from ._checks import check_positive_float, check_positive_int, check_seed
+from .nn import check_network
 from .nn.pointnet2 import reuse_farthest_points
 
 __all__ = ["N_MATCH", "ROUNDS", "LR_TRANSFORM", "LR_DECODER", "BETAS", "LAMBDA", "SCHEDULES", "TTOResult",

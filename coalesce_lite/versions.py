@@ -19,7 +19,12 @@ from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 
-__all__ = ["KEY_PACKAGES", "VersionCheck", "find_lock", "read_lock", "check_versions", "version_report"]
+__all__ = ["__version__", "KEY_PACKAGES", "VersionCheck", "find_lock", "read_lock", "check_versions", "version_report"]
+
+#: This library's version (``coalesce_lite.__version__``; the same as ``pyproject.toml``'s), stored
+#: in checkpoints and datasets. Defined here, low in the package, so that modules can read it
+#: without importing the package itself.
+__version__ = "0.1.0"
 
 #: The packages whose versions decide the course's numbers and pictures, plus the notebook checker.
 KEY_PACKAGES = ("numpy", "scipy", "torch", "trimesh", "manifold3d", "scikit-image", "networkx",

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 import data_gen
-from coalesce_lite import metrics
+from coalesce_lite import metrics, network_metrics
 from coalesce_lite.nn.alignment import AlignmentNet
 from coalesce_lite.nn.joint import JointSynthesisNet
 from coalesce_lite.occupancy import contains
@@ -83,7 +83,7 @@ def test_evaluate_joints_scores_an_oracle_one_and_the_eroded_baseline_lower(mugs
     a = mugs.load(mugs.test_indices[0])
     import trimesh
     mesh = trimesh.Trimesh(a["vertices"], a["faces"], process=False)
-    r = metrics.evaluate_joints(_Oracle(mesh, data_gen.PART_NAMES["mug"]), mugs, resolution=64,
+    r = network_metrics.evaluate_joints(_Oracle(mesh, data_gen.PART_NAMES["mug"]), mugs, resolution=64,
                                 progress=False)
     assert r["n_shapes"] == 1
     assert r["iou_network"] == 1.0 and r["iou_assembled"] == 1.0
@@ -93,12 +93,12 @@ def test_evaluate_joints_scores_an_oracle_one_and_the_eroded_baseline_lower(mugs
 def test_evaluate_joints_refuses_a_model_of_another_category(chairs):
     net = JointSynthesisNet("mug", "lite", seed=0)
     with pytest.raises(ValueError, match="parts"):
-        metrics.evaluate_joints(net, chairs, progress=False)
+        network_metrics.evaluate_joints(net, chairs, progress=False)
 
 
 def test_evaluate_alignment_reports_model_and_baseline(mugs):
     net = AlignmentNet("mug", "lite", seed=0)
-    r = metrics.evaluate_alignment(net, mugs, progress=False)
+    r = network_metrics.evaluate_alignment(net, mugs, progress=False)
     assert r["n_shapes"] == 1 and r["n_parts"] == 2
     for key in ("translation_error", "scale_error", "baseline_translation_error", "baseline_scale_error"):
         assert np.isfinite(r[key]) and r[key] >= 0

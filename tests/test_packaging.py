@@ -176,3 +176,11 @@ def test_cpu_code_paths_are_pinned_for_every_test_and_notebook():
                            capture_output=True, text=True, env={"PATH": os.environ["PATH"]}).stdout
     assert {k: v for k, v in (l.split("=", 1) for l in shell.splitlines() if "=" in l) if k in pinned} == pinned
     assert "execute-notebooks" in (ROOT / ".ci" / "refresh").read_text()
+
+
+def test_library_version_is_pyprojects():
+    import re
+
+    from coalesce_lite import __version__
+    pyproject = (ROOT / "pyproject.toml").read_text()
+    assert re.search(r'^version = "([^"]+)"', pyproject, re.M).group(1) == __version__

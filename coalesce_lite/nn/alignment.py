@@ -44,7 +44,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .joint import LEAKY, _seeded, check_part_batch, resolve_part_names
+from .joint import LEAKY, seeded, check_part_batch, resolve_part_names
 from .pointnet2 import make_encoder
 
 __all__ = ["CONFIGS", "AlignmentNet", "normalize_parts"]
@@ -173,7 +173,7 @@ class AlignmentNet(nn.Module):
                 previous = w
             return encoder, nn.ModuleList(head), nn.Linear(previous, 4 * P)
 
-        self.encoder, self.head, self.out = _seeded(seed, build)
+        self.encoder, self.head, self.out = seeded(seed, build)
         with torch.no_grad():
             self.out.weight.mul_(0.1)
             bias = np.concatenate([translation, np.log(scale)[:, None]], axis=1)   # (P, 4)

@@ -74,7 +74,7 @@ from .pointnet2 import make_encoder
 
 __all__ = ["CONFIGS", "FRAMES", "DECODERS", "LOCAL_DECODER", "JointSynthesisNet", "IMNetDecoder",
            "LocalDecoder", "ShapeCode", "PointDecoder", "leaky_clamp", "resolve_part_names",
-           "check_part_batch"]
+           "check_part_batch", "seeded"]
 
 LEAKY = 0.02   # IM-NET's leaky ReLU slope
 
@@ -199,7 +199,7 @@ def leaky_clamp(x: torch.Tensor) -> torch.Tensor:
     return torch.maximum(torch.minimum(x, 0.01 * x + 0.99), 0.01 * x)
 
 
-def _seeded(seed, build):
+def seeded(seed, build):
     """``build()`` with weights from ``torch.manual_seed(seed)``, global RNG untouched (seed None: global RNG)."""
     if seed is None:
         return build()
@@ -723,7 +723,7 @@ class JointSynthesisNet(nn.Module):
                                                    locals_[0].layers[0].out_features, sizes["decoder"],
                                                    **LOCAL_DECODER[config])
 
-        self.global_encoders, self.local_encoders, self.decoder = _seeded(seed, build)
+        self.global_encoders, self.local_encoders, self.decoder = seeded(seed, build)
         self.part_code = self.global_encoders[0].out_dim + self.local_encoders[0].out_dim
         self.code_dim = self.decoder.code_dim
         first = self.local_encoders[0].layers[0]

@@ -33,6 +33,7 @@ torch.Size([2, 128])
 """
 from __future__ import annotations
 
+import contextvars
 import hashlib
 import math
 from contextlib import contextmanager
@@ -93,6 +94,11 @@ ENCODER_SPECS: dict[str, dict[str, tuple[SASpec, ...]]] = {
 }
 
 
+#: True while an encoder runs its layers on inputs it has checked already: the layers then skip
+#: the finiteness test, a device synchronisation per call on a GPU (shapes are still checked).
+_CHECKED = contextvars.ContextVar("pointnet2_inputs_checked", default=False)
+
+
 def _check_xyz(xyz, name: str = "xyz") -> torch.Tensor:
     if not isinstance(xyz, torch.Tensor):
         raise ValueError(f"{name} must be a torch.Tensor of shape (B, N, 3), got {type(xyz).__name__}")
@@ -102,7 +108,7 @@ def _check_xyz(xyz, name: str = "xyz") -> torch.Tensor:
         raise ValueError(f"{name} must be a floating point tensor, got dtype {xyz.dtype}")
     if xyz.shape[0] == 0 or xyz.shape[1] == 0:
         raise ValueError(f"{name} is empty: shape {tuple(xyz.shape)}")
-    if not torch.isfinite(xyz).all():
+    if not _CHECKED.get() and not torch.isfinite(xyz).all():
         raise ValueError(f"{name} contains NaN or infinite values")
     return xyz
 
@@ -634,10 +640,14 @@ class PointNet2Encoder(nn.Module):
                              f"(n_centers of its first layer), got {xyz.shape[1]}")
         features = normals.to(xyz.dtype) if self.in_features else None
         levels = []
-        for layer in self.layers:
-            xyz, features = layer(xyz, features)
-            if layer.n_centers is not None:
-                levels.append((xyz, features))
+        token = _CHECKED.set(True)           # checked above: the layers need not test again
+        try:
+            for layer in self.layers:
+                xyz, features = layer(xyz, features)
+                if layer.n_centers is not None:
+                    levels.append((xyz, features))
+        finally:
+            _CHECKED.reset(token)
         return features[:, 0], levels
 
 
