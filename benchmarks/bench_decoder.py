@@ -67,7 +67,7 @@ def main(argv=None):
     print("| config | decoder widths | queries | plain s | split s | speed-up | max difference |")
     print("|---|---|---:|---:|---:|---:|---:|")
     with torch.no_grad():
-        rows = [(c, CONFIGS[c]["decoder"]) for c in args.configs]
+        rows = [(c, CONFIGS[c].decoder) for c in args.configs]
         rows += [("custom", tuple(int(w) for w in text.split("-"))) for text in args.widths]
         for config, widths in rows:
             decoder = IMNetDecoder(args.code_dim, widths)

@@ -56,7 +56,7 @@ from .versions import __version__
 
 #: The package's layers, bottom first: ``(name, modules)``. See the module docstring.
 LAYERS = (
-    ("base", ("_checks", "versions", "exercises", "losses")),
+    ("base", ("_checks", "settings", "versions", "exercises", "losses")),
     ("geometry", ("surface", "occupancy", "lightfield", "topology")),
     ("stages", ("erosion", "sampling", "stitching")),
     ("measures", ("metrics",)),

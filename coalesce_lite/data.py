@@ -52,14 +52,13 @@ import numpy as np
 import data_gen
 
 from ._checks import check_positive_int, check_tau
+from .settings import DEFAULT_TAU, N_LOCAL, N_POINTS, N_SURFACE
 
 __all__ = ["build_training_dataset", "DEFAULT_TAU", "N_POINTS", "N_LOCAL", "N_SURFACE"]
 
-# Erosion radius per category, a fraction of the bbox diagonal (paper, section 4).
-DEFAULT_TAU = {"chair": 0.05, "mug": 0.05, "airplane": 0.025}
-N_POINTS = 2048     # points per part (paper)
-N_LOCAL = 512       # of them, the ones nearest the joint feed the local branch
-N_SURFACE = 16384   # dense surface samples that erode_points draws from
+# Re-exported from coalesce_lite.settings: DEFAULT_TAU (erosion radius per category, a fraction
+# of the bbox diagonal), N_POINTS (points per part), N_LOCAL (of them, the ones nearest the
+# joint, for the local branch), N_SURFACE (the dense samples erode_points draws from).
 
 
 def _version(module) -> str:

@@ -116,6 +116,7 @@ import trimesh
 from data_gen.generate import PART_NAMES
 
 from ._checks import check_positive_int, check_seed
+from .settings import N_CHAMFER_TABLES, REACH_THRESHOLD
 
 __all__ = ["PROTOCOLS", "METHODS", "BASELINES", "COLUMNS", "ProtocolInput", "EvaluationResult",
            "held_out_seeds", "mixed_sources", "protocol_input", "sine_warp", "placed_originals",
@@ -131,7 +132,6 @@ METHODS = ("before_opt", "after_opt", "stitched", "stitched_no_tto", "eroded", "
 #: (:func:`coalesce_lite.baselines.baseline_methods`).
 BASELINES = ("whole_shape", "whole_shape_latent", "uneroded_joint")
 #: Loop reach of the raw joint within this distance (unit-diagonal shape units).
-REACH_THRESHOLD = 0.01
 #: The part labels with a reach column, every category's in its part order (chair, then mug).
 REACH_LABELS = tuple(dict.fromkeys(name for names in PART_NAMES.values() for name in names))
 #: ``reach_<label>`` per part label: ``reach_back``, ``reach_seat``, ..., ``reach_handle``.
@@ -146,7 +146,7 @@ LEGACY_COLUMNS = ("category", "protocol", "shape_seed", "method", "chamfer_x1e3"
 #: The columns averaged over shapes (booleans give the fraction that pass).
 MEAN_COLUMNS = ("chamfer_x1e3", "lfd", "watertight", "manifold", "pieces", "joined", "reach",
                 *REACH_COLUMNS, "joint_gap", "seconds_method", "seconds_chamfer", "seconds_lfd")
-N_CHAMFER = 16384        # surface samples per mesh for the Chamfer distance
+N_CHAMFER = N_CHAMFER_TABLES   # surface samples per mesh for the tables' Chamfer distances
 SINE_AMPLITUDE = 0.02
 SINE_FREQUENCY = 4 * math.pi
 SINE_MAX_DZ = 0.02       # edges longer than this in z are split before the sine warp

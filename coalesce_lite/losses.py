@@ -27,10 +27,10 @@ import numpy as np
 import torch
 from scipy.optimize import linear_sum_assignment
 
+from .settings import ALPHA, LAMBDA   # the weight of L_match (0.2); its queries' offset along the normal
+
 __all__ = ["mse_loss", "match_queries", "match_loss", "ALPHA", "LAMBDA", "emd", "chamfer"]
 
-ALPHA = 0.2      # weight of L_match in L_joint (paper 3.2)
-LAMBDA = 0.005   # offset along the normal in L_match and test-time optimisation (paper 3.2, 3.3)
 _REDUCTIONS = ("mean", "none")
 _CHUNK = 1 << 24  # distance-matrix entries computed at once by chamfer
 

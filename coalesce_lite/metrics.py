@@ -41,6 +41,7 @@ from scipy.spatial import cKDTree
 
 from ._checks import check_labels, check_mesh, check_nonnegative_float, check_points, check_seed, check_tau
 from .occupancy import contains
+from .settings import N_CHAMFER, REACH_THRESHOLD
 from .sampling import joint_focused_samples
 from .surface import boundary_distance, sample_surface, segmentation_boundary
 
@@ -179,7 +180,6 @@ def joint_volume_points(mesh, face_labels, part_names, *, tau: float = 0.05, res
 
 # ----------------------------------------------------------------------------- shape metrics (paper tables)
 
-N_CHAMFER = 4096         # surface samples per shape for chamfer_distance
 
 
 def _chamfer_points(x, name: str, n_points: int, seed: int) -> np.ndarray:
@@ -277,7 +277,6 @@ def light_field_distance(mesh_a, mesh_b) -> float:
 
 #: Default ``threshold`` of :func:`loop_reach`: 0.01 in units of the unit-diagonal shape
 #: (about one cell of the 128^3 joint extraction).
-REACH_THRESHOLD = 0.01
 
 
 def _check_trimesh(mesh, name: str, *, allow_empty: bool = False):

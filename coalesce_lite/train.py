@@ -640,7 +640,7 @@ def make_point_decoder(net, config: str = "lite") -> torch.nn.ModuleList:
     points of the whole, un-eroded part, in the object frame.
     """
     from .nn.joint import CONFIGS as JOINT_CONFIGS, PointDecoder
-    widths = JOINT_CONFIGS[config]["point_decoder"]
+    widths = JOINT_CONFIGS[config].point_decoder
     return torch.nn.ModuleList([PointDecoder(net.part_code, N_TARGET, widths)
                                 for _ in net.part_names])
 

@@ -95,21 +95,23 @@ import torch
 from ._checks import check_positive_float, check_positive_int, check_seed
 from .nn import check_network
 from .nn.pointnet2 import reuse_farthest_points
+from .settings import PAPER_TTO
 
 __all__ = ["N_MATCH", "ROUNDS", "LR_TRANSFORM", "LR_DECODER", "BETAS", "LAMBDA", "SCHEDULES", "TTOResult",
            "match_points_from_parts", "tto_objective", "test_time_optimize"]
 
+# The paper's settings (coalesce_lite.settings.PAPER_TTO), the defaults of this module's functions.
 #: Size of N(J), the near-joint points of the matching objective (paper: 1024).
-N_MATCH = 1024
+N_MATCH = PAPER_TTO.n
 #: Rounds of (transform step, decoder step) (paper: 25).
-ROUNDS = 25
+ROUNDS = PAPER_TTO.rounds
 #: Adam step sizes of the transforms and of the decoder weights (paper: 0.002 and 1e-4).
-LR_TRANSFORM = 0.002
-LR_DECODER = 1e-4
+LR_TRANSFORM = PAPER_TTO.lr_transform
+LR_DECODER = PAPER_TTO.lr_decoder
 #: Adam's (beta1, beta2), as in the authors' code.
-BETAS = (0.5, 0.999)
+BETAS = PAPER_TTO.betas
 #: Offset along the normal of the matching queries (paper: 0.005).
-LAMBDA = 0.005
+LAMBDA = PAPER_TTO.lam
 #: Step-size schedules over the rounds: the paper's constant steps, or a cosine decay to 0.
 SCHEDULES = ("constant", "cosine")
 

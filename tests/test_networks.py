@@ -41,7 +41,7 @@ def batch(ds, n=2):
 @pytest.mark.parametrize("config", ["lite", "paper"])
 def test_split_decoding_equals_plain_decoding(config):
     torch.manual_seed(0)
-    dec = IMNetDecoder(1024, CONFIGS[config]["decoder"])
+    dec = IMNetDecoder(1024, CONFIGS[config].decoder)
     z = torch.randn(2, 1024) * 0.1
     q = torch.rand(2, 1500, 3) - 0.5
     plain = dec.decode_plain(z, q)
@@ -60,8 +60,8 @@ def test_decoder_layers_see_point_and_code_again():
 
 
 def test_paper_config_has_the_papers_widths():
-    assert CONFIGS["paper"]["decoder"] == (1024, 512, 256, 128)
-    assert CONFIGS["paper"]["n_local"] == 512
+    assert CONFIGS["paper"].decoder == (1024, 512, 256, 128)
+    assert CONFIGS["paper"].n_local == 512
 
 
 def test_point_decoder_shape_and_gradient():

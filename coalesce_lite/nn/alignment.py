@@ -45,14 +45,14 @@ import torch.nn.functional as F
 from torch import nn
 
 from .joint import LEAKY, seeded, check_part_batch, resolve_part_names
+from ..settings import CONFIGS as SETTINGS_CONFIGS
 from .pointnet2 import make_encoder
 
 __all__ = ["CONFIGS", "AlignmentNet", "normalize_parts"]
 
-CONFIGS = {
-    "paper": {"encoder": "paper", "head": (512, 256, 128, 64)},
-    "lite": {"encoder": "lite", "head": (512, 256, 128, 64)},   # the head is cheap: same widths
-}
+#: The sizes by configuration name (:class:`coalesce_lite.settings.ModelConfig`: encoder A of
+#: ``name``, then the head ``alignment_head``; the head is cheap, so both use the same widths).
+CONFIGS = SETTINGS_CONFIGS
 
 
 def normalize_parts(points, present):
@@ -165,10 +165,10 @@ class AlignmentNet(nn.Module):
             raise ValueError("init_translation contains NaN or infinite values")
 
         def build():
-            encoder = make_encoder("A", CONFIGS[config]["encoder"])
+            encoder = make_encoder("A", CONFIGS[config].name)
             n_in = P * encoder.out_dim
             head, previous = [], 0
-            for w in CONFIGS[config]["head"]:
+            for w in CONFIGS[config].alignment_head:
                 head.append(nn.Linear(previous + n_in, w))
                 previous = w
             return encoder, nn.ModuleList(head), nn.Linear(previous, 4 * P)

@@ -70,6 +70,7 @@ from torch import nn
 import data_gen
 
 from .._checks import check_seed
+from ..settings import CONFIGS as SETTINGS_CONFIGS
 from .pointnet2 import make_encoder
 
 __all__ = ["CONFIGS", "FRAMES", "DECODERS", "LOCAL_DECODER", "JointSynthesisNet", "IMNetDecoder",
@@ -78,14 +79,9 @@ __all__ = ["CONFIGS", "FRAMES", "DECODERS", "LOCAL_DECODER", "JointSynthesisNet"
 
 LEAKY = 0.02   # IM-NET's leaky ReLU slope
 
-CONFIGS = {
-    # decoder: hidden widths of the IM-NET decoder (a final layer of width 1 follows);
-    # point_decoder: hidden widths of the FC decoder of stage i (Achlioptas et al.: 256-256).
-    "paper": {"encoders": "paper", "n_local": 512, "decoder": (1024, 512, 256, 128),
-              "point_decoder": (256, 256)},
-    "lite": {"encoders": "lite", "n_local": 512, "decoder": (256, 256, 128),
-             "point_decoder": (256, 256)},
-}
+#: The sizes by configuration name (:class:`coalesce_lite.settings.ModelConfig`): ``decoder`` the
+#: hidden widths of the IM-NET decoder, ``point_decoder`` those of the FC decoder of stage i.
+CONFIGS = SETTINGS_CONFIGS
 
 #: Coordinate frames of the decoder (``JointSynthesisNet(frame=...)``).
 FRAMES = ("joint", "object")
@@ -94,14 +90,13 @@ FRAMES = ("joint", "object")
 #: :class:`LocalDecoder` (IM-NET that also sees features of the part points near each query).
 DECODERS = ("imnet", "local")
 
-#: Sizes of the local decoder per config: ``k`` nearest centres per present part, ``width``
-#: of the messages and of the local feature, ``radius`` of the attention's distance prior
-#: (:class:`LocalDecoder`). Its point set is the first set abstraction level
-#: of encoder C (``ENCODER_SPECS[config]["C"][0]``: lite 128 centres x 32 features, paper 256 x 64).
-LOCAL_DECODER = {
-    "paper": {"k": 8, "width": 64, "radius": 0.1},
-    "lite": {"k": 8, "width": 32, "radius": 0.1},
-}
+#: Sizes of the local decoder per config (``ModelConfig.local_k``, ``local_width``,
+#: ``local_radius``): ``k`` nearest centres per present part, ``width`` of the messages and of
+#: the local feature, ``radius`` of the attention's distance prior (:class:`LocalDecoder`). Its
+#: point set is the first set abstraction level of encoder C (``ENCODER_SPECS[config]["C"][0]``:
+#: lite 128 centres x 32 features, paper 256 x 64).
+LOCAL_DECODER = {name: {"k": c.local_k, "width": c.local_width, "radius": c.local_radius}
+                 for name, c in CONFIGS.items()}
 
 
 # ----------------------------------------------------------------------------- input checks
@@ -710,17 +705,17 @@ class JointSynthesisNet(nn.Module):
         self.category, self.part_names = resolve_part_names(part_names)
         self.config = config
         sizes = CONFIGS[config]
-        self.n_local = sizes["n_local"]
+        self.n_local = sizes.n_local
 
         def build():
-            enc = sizes["encoders"]
+            enc = sizes.name
             globals_ = nn.ModuleList([make_encoder("B", enc) for _ in self.part_names])
             locals_ = nn.ModuleList([make_encoder("C", enc) for _ in self.part_names])
             code_dim = len(self.part_names) * (globals_[0].out_dim + locals_[0].out_dim)
             if decoder == "imnet":
-                return globals_, locals_, IMNetDecoder(code_dim, sizes["decoder"])
+                return globals_, locals_, IMNetDecoder(code_dim, sizes.decoder)
             return globals_, locals_, LocalDecoder(code_dim, len(self.part_names),
-                                                   locals_[0].layers[0].out_features, sizes["decoder"],
+                                                   locals_[0].layers[0].out_features, sizes.decoder,
                                                    **LOCAL_DECODER[config])
 
         self.global_encoders, self.local_encoders, self.decoder = seeded(seed, build)

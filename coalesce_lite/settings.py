@@ -1,0 +1,146 @@
+"""Every setting the stages share, defined once: the paper's values and this course's.
+
+Two kinds of settings live here:
+
+* **Configurations** of the networks, :class:`ModelConfig` (``PAPER`` and ``LITE``, in
+  :data:`CONFIGS`), and of test-time optimisation, :class:`TTOSettings` (``PAPER_TTO``,
+  the paper's step sizes, and ``LITE_TTO``, the ones ``assemble`` uses with the lite
+  networks). Frozen dataclasses, in the way nanoGPT's ``GPTConfig`` holds a model's
+  sizes: ``dataclasses.replace(LITE, decoder=(512, 256, 128))`` makes a variant.
+* **Constants** of the data and of the measures that several modules use (points per
+  part, the matching set, the erosion radius, the reach threshold, ...).
+
+The modules that use a setting import it from here (and some re-export it under the name
+they always had, e.g. ``coalesce_lite.tto.LAMBDA``), so changing a value here changes it
+everywhere. This module imports nothing of the package: it is the bottom layer.
+
+>>> from coalesce_lite.settings import CONFIGS, LITE_TTO, PAPER_TTO
+>>> CONFIGS["lite"].decoder, CONFIGS["paper"].decoder
+((256, 256, 128), (1024, 512, 256, 128))
+>>> PAPER_TTO.lr_transform, LITE_TTO.lr_transform
+(0.002, 0.0002)
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+__all__ = ["ModelConfig", "PAPER", "LITE", "CONFIGS", "TTOSettings", "PAPER_TTO", "LITE_TTO",
+           "N_POINTS", "N_LOCAL", "N_SURFACE", "N_MATCH", "LAMBDA", "ALPHA", "DEFAULT_TAU",
+           "REACH_THRESHOLD", "N_CHAMFER", "N_CHAMFER_TABLES"]
+
+
+# ----------------------------------------------------------------------------- data
+
+#: Points per part of the network inputs (paper: 2048).
+N_POINTS = 2048
+#: Of them, the ones nearest the joint that feed the local branch (paper: 512).
+N_LOCAL = 512
+#: Dense surface samples that ``erode_points`` draws the part points from.
+N_SURFACE = 16384
+#: Size of N(J), the near-joint part points of L_match and of test-time optimisation (paper: 1024).
+N_MATCH = 1024
+#: Offset along the normal of the matching queries p +- lambda n (paper: 0.005 of the diagonal).
+LAMBDA = 0.005
+#: Weight of L_match in L_joint = L_mse + ALPHA L_match (paper: 0.2).
+ALPHA = 0.2
+#: Erosion radius per category (paper: 0.05 for chairs and mugs, 0.025 for airplanes).
+DEFAULT_TAU = {"chair": 0.05, "mug": 0.05, "airplane": 0.025}
+
+# ----------------------------------------------------------------------------- measures
+
+#: Loop reach: a part's boundary-loop vertex is reached when the joint surface is this close.
+REACH_THRESHOLD = 0.01
+#: Surface samples per mesh of ``metrics.chamfer_distance`` by default (quick checks).
+N_CHAMFER = 4096
+#: Surface samples per mesh for the Chamfer distances of the evaluation tables.
+N_CHAMFER_TABLES = 16384
+
+
+# ----------------------------------------------------------------------------- networks
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """The sizes of the networks for one configuration.
+
+    Attributes
+    ----------
+    name : str
+        ``"lite"`` or ``"paper"``; also the key of the PointNet++ encoder specifications
+        (``coalesce_lite.nn.pointnet2.ENCODER_SPECS[name]``: encoders A, B and C).
+    n_local : int
+        Points nearest the joint that the local encoder C sees (of ``N_POINTS``).
+    decoder : tuple of int
+        Hidden widths of the IM-NET decoder; a final layer of width 1 follows.
+    point_decoder : tuple of int
+        Hidden widths of the fully connected decoder of training stage i (Achlioptas et al.).
+    alignment_head : tuple of int
+        Hidden widths of the alignment network's head after encoder A.
+    local_k, local_width, local_radius
+        The local decoder (beyond the paper): nearest centres per present part, width of
+        its messages and local feature, length scale of its attention's distance prior.
+    """
+
+    name: str
+    n_local: int = N_LOCAL
+    decoder: tuple = (256, 256, 128)
+    point_decoder: tuple = (256, 256)
+    alignment_head: tuple = (512, 256, 128, 64)
+    local_k: int = 8
+    local_width: int = 32
+    local_radius: float = 0.1
+
+    def to_dict(self) -> dict:
+        """The fields as a plain dict (for checkpoints and printing)."""
+        return asdict(self)
+
+
+#: The paper's sizes: its encoders (SA layers of 256/128 centres) and IM-NET widths 1024-512-256-128.
+PAPER = ModelConfig("paper", decoder=(1024, 512, 256, 128), local_width=64)
+#: The course's CPU sizes: narrower encoders (128/32 centres) and a 256-256-128 decoder.
+LITE = ModelConfig("lite")
+#: Both, by name.
+CONFIGS = {"paper": PAPER, "lite": LITE}
+
+
+# ----------------------------------------------------------------------------- test-time optimisation
+
+@dataclass(frozen=True)
+class TTOSettings:
+    """Settings of test-time optimisation (``coalesce_lite.tto.test_time_optimize``).
+
+    Attributes
+    ----------
+    rounds : int
+        Rounds of one transform step and one decoder step (paper: 25).
+    lr_transform, lr_decoder : float
+        Adam step sizes of the part transforms and of the decoder weights.
+    betas : (float, float)
+        Adam's betas (the authors' code: 0.5, 0.999).
+    lam : float
+        Offset of the matching queries along the normal.
+    n : int
+        Size of N(J).
+    schedule : {"constant", "cosine"}
+        Step sizes over the rounds.
+    """
+
+    rounds: int = 25
+    lr_transform: float = 0.002
+    lr_decoder: float = 1e-4
+    betas: tuple = (0.5, 0.999)
+    lam: float = LAMBDA
+    n: int = N_MATCH
+    schedule: str = "constant"
+
+    def options(self) -> dict:
+        """The keyword arguments of ``test_time_optimize`` (all but ``rounds``)."""
+        out = asdict(self)
+        del out["rounds"]
+        return out
+
+
+#: The paper's settings (section 3.3 and the authors' code).
+PAPER_TTO = TTOSettings()
+#: What ``assemble`` uses with the lite networks: a tenth of the paper's transform step and 0.3 of
+#: its decoder step, chosen on training shapes (``benchmarks/tto_validation.py``).
+LITE_TTO = TTOSettings(lr_transform=2e-4, lr_decoder=3e-5)
