@@ -93,6 +93,16 @@ def check_nonnegative_float(value, name: str) -> float:
     return v
 
 
+def check_device(device):
+    """``device`` as a :class:`torch.device`, or a ValueError naming it (imports torch)."""
+    import torch
+    try:
+        return torch.device(device)
+    except (RuntimeError, TypeError):
+        raise ValueError(f"device must be a torch device such as 'cpu' or 'cuda:0', "
+                         f"got {device!r}") from None
+
+
 def check_category(category) -> str:
     """``category`` if it is one of ``data_gen.CATEGORIES``, else a ValueError naming them."""
     import data_gen

@@ -51,6 +51,8 @@ import torch
 
 from data_gen.io import atomic_write
 
+from ._checks import check_device   # re-exported: checkpoint.check_device
+
 __all__ = ["CheckpointError", "save_checkpoint", "load_checkpoint", "read_checkpoint",
            "make_model", "check_device", "FORMAT", "FORMAT_VERSION", "KINDS", "CONFIGS", "DECODERS"]
 
@@ -66,15 +68,6 @@ _PLAIN = (str, int, float, bool, type(None))
 
 class CheckpointError(ValueError):
     """A checkpoint that cannot be used: corrupted, or made for something else."""
-
-
-def check_device(device) -> torch.device:
-    """``device`` as a :class:`torch.device`, or a ValueError naming it."""
-    try:
-        return torch.device(device)
-    except (RuntimeError, TypeError):
-        raise ValueError(f"device must be a torch device such as 'cpu' or 'cuda:0', "
-                         f"got {device!r}") from None
 
 
 def _check_plain(value, where: str) -> None:

@@ -39,7 +39,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ._checks import check_labels, check_mesh, check_nonnegative_float, check_points, check_seed, check_tau
+from ._checks import (check_labels, check_mesh, check_nonnegative_float, check_points, check_positive_int,
+                      check_seed, check_tau)
 from .occupancy import contains
 from .settings import N_CHAMFER, REACH_THRESHOLD
 from .sampling import joint_focused_samples
@@ -161,9 +162,8 @@ def joint_volume_points(mesh, face_labels, part_names, *, tau: float = 0.05, res
     JointVolume
     """
     seed = check_seed(seed)
-    if max_points is not None and (isinstance(max_points, bool) or not isinstance(max_points, (int, np.integer))
-                                   or max_points < 1):
-        raise ValueError(f"max_points must be a positive integer or None, got {max_points!r}")
+    if max_points is not None:
+        max_points = check_positive_int(max_points, "max_points (None: every point)")
     js = joint_focused_samples(mesh, face_labels, part_names, n=10, resolution=resolution,
                                tau=tau, seed=seed)
     voxels = js.joint_voxels.astype(np.int64)

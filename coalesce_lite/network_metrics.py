@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._checks import check_positive_int
 from .metrics import joint_volume_points
 
 __all__ = ["evaluate_joints", "evaluate_alignment"]
@@ -74,9 +75,7 @@ def evaluate_joints(model, data, *, split: str = "test", limit: int | None = Non
         raise ValueError(f"split must be 'train' or 'test', got {split!r}")
     indices = list(dataset.test_indices if split == "test" else dataset.train_indices)
     if limit is not None:
-        if isinstance(limit, bool) or not isinstance(limit, (int, np.integer)) or limit < 1:
-            raise ValueError(f"limit must be a positive integer or None, got {limit!r}")
-        indices = indices[:int(limit)]
+        indices = indices[:check_positive_int(limit, "limit (None: every shape)")]
     if not indices:
         raise ValueError(f"the {split} split of {str(dataset.folder)!r} is empty")
     tau = float(dataset.config["extras_config"]["tau"])

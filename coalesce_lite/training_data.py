@@ -26,7 +26,7 @@ import torch
 
 import data_gen
 
-from ._checks import check_seed
+from ._checks import check_positive_int, check_seed
 from .nn.alignment import normalize_parts
 
 __all__ = ["AlignmentData", "JointData", "open_training_dataset", "part_surface_points", "read_arrays",
@@ -124,9 +124,7 @@ def read_arrays(dataset, index: int, keys) -> dict:
 def _items(dataset, split: str, repeat_bars: int) -> list:
     if split not in ("train", "test"):
         raise ValueError(f"split must be 'train' or 'test', got {split!r}")
-    if isinstance(repeat_bars, bool) or not isinstance(repeat_bars, (int, np.integer)) \
-            or repeat_bars < 1:
-        raise ValueError(f"repeat_bars must be a positive integer, got {repeat_bars!r}")
+    check_positive_int(repeat_bars, "repeat_bars")
     indices = dataset.train_indices if split == "train" else dataset.test_indices
     if not indices:
         raise ValueError(f"the {split} split of the dataset in {str(dataset.folder)!r} is empty "
@@ -306,9 +304,7 @@ class JointData(torch.utils.data.Dataset):
         """Change the number of occupancy queries per item (``None``: all stored)."""
         if n_queries is None:
             n_queries = self.n_stored
-        if isinstance(n_queries, bool) or not isinstance(n_queries, (int, np.integer)) \
-                or n_queries < 1:
-            raise ValueError(f"n_queries must be a positive integer, got {n_queries!r}")
+        n_queries = check_positive_int(n_queries, "n_queries")
         if n_queries > self.n_stored:
             raise ValueError(f"n_queries = {n_queries} exceeds the {self.n_stored} occupancy "
                              f"samples stored per shape in {str(self.dataset.folder)!r}")

@@ -92,7 +92,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ._checks import check_positive_float, check_positive_int, check_seed
+from ._checks import check_device, check_positive_float, check_positive_int, check_seed
 from .nn import check_network
 from .nn.pointnet2 import reuse_farthest_points
 from .settings import PAPER_TTO
@@ -511,10 +511,7 @@ def test_time_optimize(net, points, normals, present, *, rounds: int = ROUNDS,
     seed = check_seed(seed)
     if schedule not in SCHEDULES:
         raise ValueError(f"schedule must be one of {list(SCHEDULES)}, got {schedule!r}")
-    try:
-        device = torch.device(device)
-    except (TypeError, RuntimeError):
-        raise ValueError(f"device must name a torch device, got {device!r}") from None
+    device = check_device(device)
     x, nrm, pres, present_np = _inputs(net, points, normals, present, category, device)
     part, point = _match_index(present_np, n, x.shape[2])
 

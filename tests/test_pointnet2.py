@@ -339,7 +339,7 @@ def test_index_cache_limit_and_bad_arguments():
     full.clear()
     assert (full.hits, full.misses) == (0, 0)
     for bad in (-1, 1.5, True, "1GB"):
-        with pytest.raises(ValueError, match="max_bytes must be an int >= 0 or None"):
+        with pytest.raises(ValueError, match=r"max_bytes \(None: no limit\) must be an integer >= 0"):
             IndexCache(max_bytes=bad)
     with pytest.raises(ValueError, match="cache must be an IndexCache or None, got dict"):
         with cache_indices({}):

@@ -69,7 +69,7 @@ from torch import nn
 
 import data_gen
 
-from .._checks import check_seed
+from .._checks import check_positive_int, check_seed
 from ..settings import CONFIGS as SETTINGS_CONFIGS
 from .pointnet2 import make_encoder
 
@@ -233,8 +233,7 @@ class IMNetDecoder(nn.Module):
     def __init__(self, code_dim: int, widths=(1024, 512, 256, 128), *, device=None):
         super().__init__()
         widths = tuple(int(w) for w in widths)
-        if isinstance(code_dim, bool) or not isinstance(code_dim, (int, np.integer)) or code_dim < 1:
-            raise ValueError(f"code_dim must be a positive int, got {code_dim!r}")
+        code_dim = check_positive_int(code_dim, "code_dim")
         if not widths or min(widths) < 1:
             raise ValueError(f"widths must be a non-empty sequence of positive ints, got {widths!r}")
         self.code_dim, self.widths = int(code_dim), widths
@@ -392,8 +391,7 @@ class LocalDecoder(nn.Module):
         widths = tuple(int(w) for w in widths)
         for value, name in ((code_dim, "code_dim"), (n_parts, "n_parts"), (point_features, "point_features"),
                             (k, "k"), (width, "width")):
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"{name} must be a positive int, got {value!r}")
+            check_positive_int(value, name)
         if not widths or min(widths) < 1:
             raise ValueError(f"widths must be a non-empty sequence of positive ints, got {widths!r}")
         self.code_dim, self.widths = int(code_dim), widths
@@ -595,8 +593,7 @@ class PointDecoder(nn.Module):
     def __init__(self, code_dim: int, n_points: int, widths=(256, 256), *, device=None):
         super().__init__()
         for value, name in ((code_dim, "code_dim"), (n_points, "n_points")):
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"{name} must be a positive int, got {value!r}")
+            check_positive_int(value, name)
         self.code_dim, self.n_points = int(code_dim), int(n_points)
         layers, previous = [], self.code_dim
         for w in widths:

@@ -42,7 +42,7 @@ from typing import NamedTuple, Sequence
 import torch
 from torch import nn
 
-from .._checks import check_seed
+from .._checks import check_positive_int, check_seed
 
 __all__ = [
     "SASpec", "ENCODER_SPECS", "farthest_point_sample", "ball_query", "group_points",
@@ -139,8 +139,7 @@ def farthest_point_sample(xyz: torch.Tensor, m: int) -> torch.Tensor:
     """
     _check_xyz(xyz)
     b, n, _ = xyz.shape
-    if isinstance(m, bool) or not isinstance(m, int) or m < 1:
-        raise ValueError(f"m must be a positive int, got {m!r}")
+    m = check_positive_int(m, "m")
     if m > n:
         raise ValueError(f"cannot sample {m} centres from {n} points: need n_points >= m")
     with torch.no_grad():
@@ -207,8 +206,7 @@ def ball_query(xyz: torch.Tensor, centers: torch.Tensor, radius: float, k: int) 
         raise ValueError(f"radius must be a number, got {radius!r}") from None
     if math.isnan(r) or r <= 0:
         raise ValueError(f"radius must be > 0, got {radius!r}")
-    if isinstance(k, bool) or not isinstance(k, int) or k < 1:
-        raise ValueError(f"k must be a positive int, got {k!r}")
+    k = check_positive_int(k, "k")
     n = xyz.shape[1]
     with torch.no_grad():
         # Exact differences (not the |a|^2 + |b|^2 - 2ab expansion, which blurs the ball's edge).
@@ -383,9 +381,8 @@ class IndexCache:
     """
 
     def __init__(self, max_bytes: int | None = None):
-        if max_bytes is not None and (isinstance(max_bytes, bool) or not isinstance(max_bytes, int)
-                                      or max_bytes < 0):
-            raise ValueError(f"max_bytes must be an int >= 0 or None (no limit), got {max_bytes!r}")
+        if max_bytes is not None:
+            max_bytes = check_positive_int(max_bytes, "max_bytes (None: no limit)", minimum=0)
         self.max_bytes = max_bytes
         self._entries: dict = {}
         self.hits = self.misses = self.nbytes = 0
@@ -508,13 +505,10 @@ class SetAbstraction(nn.Module):
         widths = [int(w) for w in widths]
         if not widths or min(widths) < 1:
             raise ValueError(f"widths must be a non-empty list of positive ints, got {widths!r}")
-        if isinstance(in_features, bool) or not isinstance(in_features, int) or in_features < 0:
-            raise ValueError(f"in_features must be an int >= 0, got {in_features!r}")
+        in_features = check_positive_int(in_features, "in_features", minimum=0)
         if n_centers is not None:
-            if isinstance(n_centers, bool) or not isinstance(n_centers, int) or n_centers < 1:
-                raise ValueError(f"n_centers must be a positive int or None (global), got {n_centers!r}")
-            if isinstance(k, bool) or not isinstance(k, int) or k < 1:
-                raise ValueError(f"k must be a positive int, got {k!r}")
+            n_centers = check_positive_int(n_centers, "n_centers (None: the global layer)")
+            k = check_positive_int(k, "k")
             if not isinstance(radius, (int, float)) or isinstance(radius, bool) or not radius > 0:
                 raise ValueError(f"radius must be > 0, got {radius!r}")
         self.n_centers, self.radius, self.k = n_centers, float(radius), k
