@@ -43,35 +43,25 @@ Conventions of this module
 - Nothing is random; ``seed`` fixes torch's RNG inside the call anyway (the
   caller's RNG state is left as it was), so runs are identical.
 
-Cost: one encoder pass per round (the code of a decoder step is reused, with
-its graph, by the next transform step: the transforms do not change in
-between), which is most of the time. The farthest-point picks of the encoders
-are computed once (:func:`coalesce_lite.nn.pointnet2.reuse_farthest_points`:
-FPS does not change under a part's scale and translation; measured on test
-chairs 4 and 44 and mug 4: the same objective history to the last bit, a third
-less time), and the Adam steps are written out (:class:`_Adam`, the same
-numbers as ``torch.optim.Adam`` without its 2 s first import). 25 rounds on one
-torch thread, with the machine's other core busy: about 2.5 to 5 s for a
-chair, 2 to 4 s for a mug.
+Cost: one encoder pass per round (the code computed for a decoder step is
+reused, with its graph, by the next transform step: the transforms do not change
+in between), which is most of the time. The farthest-point picks of the encoders
+are computed once (:func:`coalesce_lite.nn.pointnet2.reuse_farthest_points`: FPS
+does not change under a part's scale and translation), and the Adam steps are
+written out (:class:`_Adam`, the same numbers as ``torch.optim.Adam`` without the
+seconds its first import takes). Timings are in ``benchmarks/README.md``
+(``bench_assembly.py``).
 
-Caveat (measured with the lite networks shipped at the time of writing): h
-falls (by 20 to 25 % on test mugs 4, 9, 14, by 9 to 21 % on test chairs 4, 9,
-14, 19, 24, 44 in 25 rounds, from the ground-truth placement), but
-the parts do not reliably move toward their ground-truth placement: from it,
-TTO moved them by 0.013 to 0.045 of the diagonal (relative RMS). Adam's
-normalised steps move each unknown by about ``lr_transform`` per step even
-where h is nearly flat. The result is measured in ``results/`` (10 held-out
-shapes per category, ``coalesce-lite evaluate --protocol gt``): after these 25
-rounds the Chamfer distance to the ground truth is worse than before them
-(x10^3: chairs 0.084 -> 0.266, mugs 0.087 -> 0.473), with parts moved by 0.03
-to 0.07 from their true placement (chair 29's seat by 0.069) and joint sheets
-grown by the decoder steps. The likely cause is the network, not the
-optimiser: the lite networks read about 0 at many inner matching queries
-(notebook 06), so lowering h pulls parts into the joint. The paper's settings
-stay the defaults of this function; :func:`coalesce_lite.assembly.assemble`
-uses step sizes chosen on *training* shapes instead (``TTO_DEFAULTS``: 2e-4 on
-the transforms, 3e-5 on the decoder; ``benchmarks/tto_validation.py``,
-``results/tto_validation.md``), and ``tto_rounds=0`` there skips the stage.
+Caveat: h falling does not mean the parts move toward their true placement. With
+the lite networks the field reads about 0 at many inner matching queries, so
+lowering h can pull parts into the joint, and Adam's normalised steps move every
+unknown by about ``lr_transform`` per step even where h is nearly flat. The
+paper's settings stay the defaults of this function;
+:func:`coalesce_lite.assembly.assemble` uses smaller steps chosen on *training*
+shapes (:data:`coalesce_lite.settings.LITE_TTO`, ``benchmarks/tto_validation.py``),
+and ``tto_rounds=0`` there skips the stage. How far TTO moves parts, and how much
+of a known displacement it removes, is measured in ``results/`` and by
+:mod:`coalesce_lite.recovery`.
 
 >>> import data_gen
 >>> from coalesce_lite import erode_points
