@@ -206,15 +206,17 @@ def read_checkpoint(path, *, kind=None, category=None, config=None, device="cpu"
     return payload["state_dict"], metadata
 
 
-def make_model(kind: str, part_names, config: str = "lite", frame: str = "joint", decoder: str = "imnet"):
-    """A fresh network of ``kind`` (``"alignment"`` or ``"joints"``) for these parts
-    (``frame`` and ``decoder``: joints only)."""
+def make_model(kind: str, part_names, config: str = "lite", frame: str = "joint", decoder: str = "imnet",
+               category=None):
+    """A fresh network of ``kind`` (``"alignment"`` or ``"joints"``) for these parts of
+    ``category`` (``frame`` and ``decoder``: joints only)."""
     if kind == "alignment":
         from .nn.alignment import AlignmentNet
-        return AlignmentNet(list(part_names), config=config)
+        return AlignmentNet(list(part_names), config=config, category=category)
     if kind == "joints":
         from .nn.joint import JointSynthesisNet
-        return JointSynthesisNet(list(part_names), config=config, frame=frame, decoder=decoder)
+        return JointSynthesisNet(list(part_names), config=config, frame=frame, decoder=decoder,
+                                 category=category)
     raise ValueError(f"kind must be one of {list(KINDS)}, got {kind!r}")
 
 
@@ -259,7 +261,8 @@ def load_checkpoint(path, *, kind=None, category=None, config=None, device="cpu"
     except ValueError as err:
         raise CheckpointError(f"checkpoint {str(path)!r} has invalid metadata: {err}") from None
     model = make_model(metadata["kind"], metadata["part_names"], metadata["config"],
-                       frame=metadata.get("frame", "object"), decoder=metadata.get("decoder", "imnet"))
+                       frame=metadata.get("frame", "object"), decoder=metadata.get("decoder", "imnet"),
+                       category=metadata["category"])
     try:
         model.load_state_dict(state)
     except RuntimeError as err:

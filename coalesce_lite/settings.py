@@ -25,7 +25,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 __all__ = ["ModelConfig", "PAPER", "LITE", "CONFIGS", "TTOSettings", "PAPER_TTO", "LITE_TTO",
-           "N_POINTS", "N_LOCAL", "N_SURFACE", "N_MATCH", "LAMBDA", "ALPHA", "DEFAULT_TAU",
+           "PART_NAMES", "N_POINTS", "N_LOCAL", "N_SURFACE", "N_MATCH", "LAMBDA", "ALPHA", "DEFAULT_TAU",
            "REACH_THRESHOLD", "N_CHAMFER", "N_CHAMFER_TABLES"]
 
 
@@ -43,6 +43,11 @@ N_MATCH = 1024
 LAMBDA = 0.005
 #: Weight of L_match in L_joint = L_mse + ALPHA L_match (paper: 0.2).
 ALPHA = 0.2
+#: The part names of each category the library knows, in label order (the order fixes where each
+#: part's code sits in a network's shape code). Networks are told their parts; these are the
+#: names a category string stands for (``JointSynthesisNet("mug")``). The generator
+#: (``data_gen.PART_NAMES``) uses the same names; a test checks that the two agree.
+PART_NAMES = {"chair": ("back", "seat", "leg", "arm"), "mug": ("body", "handle")}
 #: Erosion radius per category (paper: 0.05 for chairs and mugs, 0.025 for airplanes).
 DEFAULT_TAU = {"chair": 0.05, "mug": 0.05, "airplane": 0.025}
 

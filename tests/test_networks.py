@@ -499,3 +499,22 @@ def test_local_decoder_through_tto_and_the_field(mugs):
     with torch.no_grad():
         assert np.allclose(values, r.model.decode(r.z, torch.from_numpy(d["sample_points"][None, :250]))[0].numpy(),
                            atol=1e-5)
+
+
+def test_settings_part_names_are_the_generators():
+    import data_gen
+    from coalesce_lite.settings import PART_NAMES
+    assert {k: tuple(v) for k, v in data_gen.PART_NAMES.items()} == PART_NAMES
+
+
+def test_a_network_for_parts_no_table_lists():
+    from coalesce_lite.nn.alignment import AlignmentNet
+    net = JointSynthesisNet(("top", "leg"), category="table", seed=0)
+    assert (net.category, net.part_names) == ("table", ("top", "leg"))
+    assert AlignmentNet(["top", "leg"], category="table", seed=0).category == "table"
+    with pytest.raises(ValueError, match="name the category"):
+        JointSynthesisNet(("top", "leg"))
+    with pytest.raises(ValueError, match="distinct non-empty"):
+        JointSynthesisNet(("top", "top"), category="table")
+    with pytest.raises(ValueError, match="disagree"):
+        JointSynthesisNet("mug", category="chair")

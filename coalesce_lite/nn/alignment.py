@@ -118,7 +118,11 @@ class AlignmentNet(nn.Module):
     Parameters
     ----------
     part_names : str or sequence of str
-        A category (``"chair"``, ``"mug"``) or its ``data_gen.PART_NAMES`` tuple.
+        A category (``"chair"``, ``"mug"``: its names in :data:`coalesce_lite.settings.PART_NAMES`)
+        or the part names in label order.
+    category : str, optional
+        The category's name, when ``part_names`` is a sequence of names of a category the
+        settings do not list (see :func:`coalesce_lite.nn.joint.resolve_part_names`).
     config : {"lite", "paper"}
         Encoder sizes (``CONFIGS``); the head is 512-256-128-64 in both.
     init_scale : float or (P,) array_like, > 0
@@ -143,11 +147,11 @@ class AlignmentNet(nn.Module):
     """
 
     def __init__(self, part_names, config: str = "lite", *, init_scale=0.5, init_translation=0.0,
-                 device=None, seed=None):
+                 category=None, device=None, seed=None):
         super().__init__()
         if config not in CONFIGS:
             raise ValueError(f"unknown config {config!r}; choose one of {sorted(CONFIGS)}")
-        self.category, self.part_names = resolve_part_names(part_names)
+        self.category, self.part_names = resolve_part_names(part_names, category)
         self.config = config
         P = len(self.part_names)
         try:

@@ -67,10 +67,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-import data_gen
-
 from .._checks import check_positive_int, check_seed
-from ..settings import CONFIGS as SETTINGS_CONFIGS
+from ..settings import CONFIGS as SETTINGS_CONFIGS, PART_NAMES
 from .pointnet2 import make_encoder
 
 __all__ = ["CONFIGS", "FRAMES", "DECODERS", "LOCAL_DECODER", "JointSynthesisNet", "IMNetDecoder",
@@ -101,14 +99,17 @@ LOCAL_DECODER = {name: {"k": c.local_k, "width": c.local_width, "radius": c.loca
 
 # ----------------------------------------------------------------------------- input checks
 
-def resolve_part_names(part_names) -> tuple[str, tuple[str, ...]]:
+def resolve_part_names(part_names, category=None) -> tuple[str, tuple[str, ...]]:
     """``(category, names)`` for a category name or its exact part-name sequence.
 
     Parameters
     ----------
     part_names : str or sequence of str
-        ``"chair"``/``"mug"``, or ``data_gen.PART_NAMES[category]`` (same order:
-        it fixes where each part's code sits in ``z``).
+        A category of :data:`coalesce_lite.settings.PART_NAMES` (``"chair"``, ``"mug"``), or
+        the part names in label order (the order fixes where each part's code sits in ``z``).
+    category : str, optional
+        The category's name, with a sequence of names: then any names are accepted (a new
+        category needs no table). Without it, the names must be those of a known category.
 
     Examples
     --------
@@ -116,19 +117,28 @@ def resolve_part_names(part_names) -> tuple[str, tuple[str, ...]]:
     ('mug', ('body', 'handle'))
     """
     if isinstance(part_names, str):
-        if part_names not in data_gen.PART_NAMES:
-            raise ValueError(f"unknown category {part_names!r}; expected one of {list(data_gen.PART_NAMES)} "
-                             "or their part-name tuples")
-        return part_names, tuple(data_gen.PART_NAMES[part_names])
+        if part_names not in PART_NAMES:
+            raise ValueError(f"unknown category {part_names!r}; expected one of {list(PART_NAMES)} "
+                             "or a sequence of part names")
+        if category is not None and category != part_names:
+            raise ValueError(f"part_names {part_names!r} and category {category!r} disagree")
+        return part_names, tuple(PART_NAMES[part_names])
     try:
         names = tuple(str(n) if isinstance(n, (str, np.str_)) else n for n in part_names)
     except TypeError:
         raise ValueError(f"part_names must be a sequence of part names, got {type(part_names).__name__}") from None
-    for category, known in data_gen.PART_NAMES.items():
+    if not names or not all(isinstance(n, str) and n for n in names) or len(set(names)) != len(names):
+        raise ValueError(f"part_names must be distinct non-empty strings, got {list(names)}")
+    if category is not None:
+        if not isinstance(category, str) or not category:
+            raise ValueError(f"category must be a non-empty string, got {category!r}")
+        return category, names
+    for known_category, known in PART_NAMES.items():
         if names == tuple(known):
-            return category, names
+            return known_category, names
     raise ValueError(f"unknown part names {list(names)}: expected one of "
-                     + ", ".join(f"{list(v)} ({k})" for k, v in data_gen.PART_NAMES.items()))
+                     + ", ".join(f"{list(v)} ({k})" for k, v in PART_NAMES.items())
+                     + ", or name the category (category=...)")
 
 
 def _float_tensor(x, name: str, like: torch.Tensor) -> torch.Tensor:
@@ -634,7 +644,11 @@ class JointSynthesisNet(nn.Module):
     Parameters
     ----------
     part_names : str or sequence of str
-        A category (``"chair"``, ``"mug"``) or its ``data_gen.PART_NAMES`` tuple.
+        A category (``"chair"``, ``"mug"``: its names in :data:`coalesce_lite.settings.PART_NAMES`)
+        or the part names in label order.
+    category : str, optional
+        The category's name, when ``part_names`` is a sequence of names of a category the
+        settings do not list (see :func:`coalesce_lite.nn.joint.resolve_part_names`).
     config : {"lite", "paper"}
         Sizes from ``CONFIGS``.
     frame : {"joint", "object"}, default "joint"
@@ -689,7 +703,7 @@ class JointSynthesisNet(nn.Module):
     """
 
     def __init__(self, part_names, config: str = "lite", *, frame: str = "joint", decoder: str = "imnet",
-                 device=None, seed=None):
+                 category=None, device=None, seed=None):
         super().__init__()
         if config not in CONFIGS:
             raise ValueError(f"unknown config {config!r}; choose one of {sorted(CONFIGS)}")
@@ -699,7 +713,7 @@ class JointSynthesisNet(nn.Module):
             raise ValueError(f"unknown decoder {decoder!r}; choose one of {list(DECODERS)}")
         self.frame = frame
         self.decoder_kind = decoder
-        self.category, self.part_names = resolve_part_names(part_names)
+        self.category, self.part_names = resolve_part_names(part_names, category)
         self.config = config
         sizes = CONFIGS[config]
         self.n_local = sizes.n_local
