@@ -3,6 +3,7 @@
 Stages
 ------
 surface   : labelled surface samples and distances to the segmentation boundary
+topology  : mesh connectivity: welding, edges and their faces, boundary loops, fans, manifold checks
 erosion   : point erosion (network inputs) and mesh erosion with boundary loops
 occupancy : exact inside/outside tests for watertight meshes
 sampling  : joint-focused occupancy samples (paper section 3.2)

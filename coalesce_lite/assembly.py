@@ -72,20 +72,21 @@ import numpy as np
 import trimesh
 
 from ._checks import check_positive_int, check_seed
+from .metrics import loop_distances, loop_gaps
 from .nn import check_network
+from .settings import LITE_TTO, N_LOCAL, N_POINTS
 from .erosion import boundary_loops
 from .surface import boundary_distance
 
 __all__ = ["Assembly", "assemble", "tto_settings", "part_points", "part_clouds", "parts_from", "loop_gaps",
            "loop_distances", "N_POINTS", "N_LOCAL", "MAX_COORDINATE", "TTO_DEFAULTS"]
 
-#: Points per part fed to the networks, and the local-branch prefix (nearest the joint).
-N_POINTS = 2048
-N_LOCAL = 512
+# N_POINTS (points per part fed to the networks) and N_LOCAL (the local-branch prefix, nearest the
+# joint) come from coalesce_lite.settings; loop_gaps and loop_distances from coalesce_lite.metrics.
 #: With ``align=False``, every vertex must lie inside [-MAX_COORDINATE, MAX_COORDINATE]^3.
 MAX_COORDINATE = 1.0
-#: The stages timed, in order.
-STAGES = ("check", "sample", "align", "raw_joint", "tto", "optimized_joint", "stitch")
+#: The stages timed, in order (``Assembly.timings``).
+ASSEMBLY_STAGES = STAGES = ("check", "sample", "align", "raw_joint", "tto", "optimized_joint", "stitch")
 
 
 @dataclass
@@ -352,70 +353,6 @@ def parts_from(category: str, sources) -> dict:
     return parts
 
 
-def loop_gaps(parts, joint_mesh) -> dict:
-    """Per part, the mean distance from its boundary-loop vertices to the joint's surface.
-
-    How closely the joint meets each seam (0: the joint runs through every loop vertex).
-
-    Parameters
-    ----------
-    parts : dict of str to trimesh.Trimesh
-        Placed eroded parts (open along their cuts).
-    joint_mesh : trimesh.Trimesh
-
-    Returns
-    -------
-    dict of str to float
-        Only parts with an open boundary; empty when the joint has no faces.
-
-    Examples
-    --------
-    >>> box = trimesh.creation.box()
-    >>> open_box = trimesh.Trimesh(box.vertices, box.faces[2:], process=False)
-    >>> {k: round(v, 6) for k, v in loop_gaps({"body": open_box}, box).items()}
-    {'body': 0.0}
-    """
-    return {name: float(np.mean(d)) for name, d in loop_distances(parts, joint_mesh).items()}
-
-
-def loop_distances(parts, joint_mesh) -> dict:
-    """Per part, the distance of every boundary-loop vertex to the joint's surface (its triangles).
-
-    Exact point-to-triangle distances (``trimesh.proximity.closest_point``), not distances to
-    the joint's vertices: a loop vertex over the middle of a large joint triangle is at the
-    distance to that triangle.
-
-    Parameters
-    ----------
-    parts : dict of str to trimesh.Trimesh
-        Placed eroded parts (open along their cuts).
-    joint_mesh : trimesh.Trimesh or None
-
-    Returns
-    -------
-    dict of str to (K,) float64 array
-        Only parts with an open boundary, K their loop vertices (the loops of
-        :func:`~coalesce_lite.erosion.boundary_loops` one after the other); empty when the
-        joint is None or has no faces.
-
-    Examples
-    --------
-    >>> box = trimesh.creation.box()
-    >>> open_box = trimesh.Trimesh(box.vertices, box.faces[2:], process=False)
-    >>> {k: v.shape for k, v in loop_distances({"body": open_box}, box).items()}
-    {'body': (4,)}
-    """
-    if joint_mesh is None or len(joint_mesh.faces) == 0:
-        return {}
-    out = {}
-    for name, part in parts.items():
-        loops = boundary_loops(part)
-        if loops:
-            vertices = np.asarray(part.vertices)[np.concatenate(loops)]
-            out[name] = trimesh.proximity.closest_point(joint_mesh, vertices)[1]
-    return out
-
-
 # ----------------------------------------------------------------------------- the pipeline
 
 _TTO_OPTIONS = ("lr_transform", "lr_decoder", "betas", "lam", "n", "schedule")
@@ -423,7 +360,7 @@ _TTO_OPTIONS = ("lr_transform", "lr_decoder", "betas", "lam", "n", "schedule")
 #: transforms (0.002) and 0.3 of its 1e-4 for the decoder. Chosen on *training* shapes by
 #: ``benchmarks/tto_validation.py`` (lowest mean stitched Chamfer distance over 4 chairs and 4 mugs
 #: under gt and jitter: 0.164 x10^-3, against 0.353 with the paper's pair; results/tto_validation.md).
-TTO_DEFAULTS = {"lr_transform": 2e-4, "lr_decoder": 3e-5}
+TTO_DEFAULTS = {"lr_transform": LITE_TTO.lr_transform, "lr_decoder": LITE_TTO.lr_decoder}
 
 
 def tto_settings(options=None) -> dict:
@@ -586,10 +523,7 @@ def assemble(parts, category, *, model=None, align: bool = True, tto_rounds: int
         stitch_result = None
         if len(optimized.faces):
             from .stitching import stitch
-            try:
-                stitch_result = stitch(final, optimized)
-            except Exception as err:  # noqa: BLE001 - stitching trouble is a warning, never a crash
-                warnings.append(f"stitching failed ({type(err).__name__}: {err}); parts and joint left apart")
+            stitch_result = stitch(final, optimized)   # its fallback is a result; a bug raises
         if stitch_result is not None:
             warnings.extend(stitch_result.warnings)
             mesh, joint_out = stitch_result.mesh, stitch_result.joint_mesh

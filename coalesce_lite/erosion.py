@@ -15,7 +15,8 @@ Two erosions live here:
   to the boundary (band refinement plus marching triangles).
 
 :func:`boundary_loops` chains the open edges of an eroded part into directed
-loops, the seams that Poisson stitching later closes.
+loops, the seams that Poisson stitching later closes (the tracing itself, like
+all mesh connectivity here, is :mod:`coalesce_lite.topology`'s).
 
 Presence rule (shared by both erosions): a part is *present* when, after
 erosion, it still has at least :data:`MIN_POINTS` kept surface samples (or, for
@@ -31,8 +32,8 @@ import numpy as np
 import trimesh
 
 from ._checks import check_labels, check_mesh, check_positive_int, check_seed, check_tau
-from .surface import (_edge_faces, boundary_distance, sample_surface, segmentation_boundary,
-                      weld_vertices)
+from .surface import boundary_distance, sample_surface, segmentation_boundary
+from .topology import MeshTopology, topology, weld_vertices
 
 __all__ = ["PartPoints", "erode", "erode_points", "boundary_loops", "MIN_POINTS", "MIN_EXTENT"]
 
@@ -211,7 +212,7 @@ def _split_edges(verts, faces, data, dist, marked, edges, edge_of, segments):
     return verts, np.concatenate(out_f), data, dist
 
 
-def _flip_round(verts, faces, labels, active):
+def _flip_round(verts, topo: MeshTopology, labels, active):
     """One round of Delaunay edge flips between coplanar faces of one label.
 
     The CSG output is full of slivers (long fans across flat faces) and
@@ -219,11 +220,11 @@ def _flip_round(verts, faces, labels, active):
     (Lawson) between pairs of ``active`` faces: only pairs of coplanar
     triangles with the same label whose opposite angles sum to more than pi
     (then the quad is convex), so the surface and the winding do not change.
-    Returns the new faces and the number of flips.
+    ``topo`` is the topology of the faces.  Returns the new faces (the same
+    array when nothing flipped) and the number of flips.
     """
-    edges, edge_of, order = _edge_faces(faces, return_order=True)
-    count = np.bincount(edge_of.reshape(-1), minlength=len(edges))
-    start = np.cumsum(count) - count
+    faces, edges, order = topo.faces, topo.edges, topo.half_edge_order
+    count, start = topo.edge_face_count, topo.edge_start
     inner = np.flatnonzero(count == 2)
     h1, h2 = order[start[inner]], order[start[inner] + 1]
     f, g = h1 // 3, h2 // 3
@@ -279,8 +280,11 @@ def _refine(verts, faces, labels, dist, t, h, segments, max_rounds=60):
     """
     settled = np.zeros(len(faces), dtype=bool)
     for _ in range(max_rounds):
-        faces, flipped = _flip_round(verts, faces, labels, ~settled)
-        edges, edge_of = _edge_faces(faces)
+        topo = MeshTopology.of(None, faces)
+        faces, flipped = _flip_round(verts, topo, labels, ~settled)
+        if flipped:
+            topo = MeshTopology.of(None, faces)
+        edges, edge_of = topo.edges, topo.edge_of
         length = np.linalg.norm(verts[edges[:, 1]] - verts[edges[:, 0]], axis=1)
         face_len = length[edge_of]
         L = face_len.max(axis=1)
@@ -335,7 +339,8 @@ def _cut(verts, faces, labels, dist, t, segments, tol, snap=0.01):
     """Keep the ``d >= t`` side of every face (marching triangles)."""
     inside = dist[faces] >= t
     count = inside.sum(axis=1)
-    edges, edge_of = _edge_faces(faces)
+    topo = MeshTopology.of(None, faces)
+    edges, edge_of = topo.edges, topo.edge_of
     ins = dist[edges] >= t
     cross = np.flatnonzero(ins[:, 0] != ins[:, 1])
     a = np.where(ins[cross, 0], edges[cross, 0], edges[cross, 1])  # the kept end
@@ -477,7 +482,10 @@ def boundary_loops(part_mesh, min_length: int = 0) -> list:
     the loop continues with the outgoing boundary edge of the same face fan
     it arrived in (rotate around the vertex through faces until the next
     boundary edge), which is deterministic and keeps the sheets apart; such
-    a vertex then appears in several loops, or twice in one loop.
+    a vertex then appears in several loops, or twice in one loop.  This is
+    ``topology(part_mesh, weld="unique").boundary_loops("fan")``
+    (:meth:`coalesce_lite.topology.MeshTopology.boundary_loops`); build the
+    :class:`~coalesce_lite.topology.MeshTopology` yourself to ask it more.
 
     Parameters
     ----------
@@ -515,71 +523,4 @@ def boundary_loops(part_mesh, min_length: int = 0) -> list:
     if isinstance(min_length, (bool, np.bool_)) or not isinstance(min_length, (int, np.integer)) \
             or min_length < 0:
         raise ValueError(f"min_length must be a non-negative integer, got {min_length!r}")
-    unique, faces, inverse = weld_vertices(mesh.vertices, mesh.faces)
-    # representative original index of each merged vertex: the lowest one
-    rep = np.full(len(unique), np.iinfo(np.int64).max)
-    np.minimum.at(rep, inverse, np.arange(len(inverse)))
-    bad = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 2] == faces[:, 0])
-    faces = faces[~bad]  # degenerate faces (repeated vertex) have no boundary of their own
-
-    n = len(unique)
-    tail = faces.reshape(-1)
-    head = np.roll(faces, -1, axis=1).reshape(-1)
-    key = tail * n + head
-    order = np.argsort(key, kind="stable")
-    skey = key[order]
-    if np.any(skey[1:] == skey[:-1]):
-        dup = int(skey[1:][skey[1:] == skey[:-1]][0])
-        raise ValueError(f"inconsistent winding or non-manifold edge: the directed edge "
-                         f"{rep[dup // n]} -> {rep[dup % n]} occurs in more than one face")
-    und = np.sort(np.stack([tail, head], 1), axis=1)
-    _, und_count = np.unique(und, axis=0, return_counts=True)
-    if np.any(und_count > 2):
-        raise ValueError(f"non-manifold mesh: {int((und_count > 2).sum())} edges have more than two faces")
-
-    def find(k):
-        pos = np.searchsorted(skey, k)
-        pos = np.minimum(pos, len(skey) - 1)
-        return np.where(skey[pos] == k, order[pos], -1)
-
-    twin = find(head * n + tail)
-    boundary = np.flatnonzero(twin < 0)  # half-edge ids, in face order
-    if len(boundary) == 0:
-        return []
-
-    def next_in_face(h):
-        return (h // 3) * 3 + (h % 3 + 1) % 3
-
-    # successor of each boundary half-edge: rotate around its head through the fan
-    cur = next_in_face(boundary)
-    for _ in range(len(tail) + 1):
-        tw = twin[cur]
-        inner = tw >= 0
-        if not inner.any():
-            break
-        cur = np.where(inner, next_in_face(np.maximum(tw, 0)), cur)
-    pos_of = np.full(len(tail), -1, dtype=np.int64)
-    pos_of[boundary] = np.arange(len(boundary))
-    succ = pos_of[cur]
-
-    # succ is a permutation of the boundary half-edges; its cycles are the loops
-    start_order = np.lexsort((rep[head[boundary]], rep[tail[boundary]]))
-    seen = np.zeros(len(boundary), dtype=bool)
-    loops = []
-    for s in start_order:
-        if seen[s]:
-            continue
-        cycle = []
-        j = s
-        while not seen[j]:
-            seen[j] = True
-            cycle.append(j)
-            j = succ[j]
-        if j != s:  # pragma: no cover - impossible for a consistently wound manifold mesh
-            raise ValueError("boundary edges do not form closed loops")
-        loop = rep[tail[boundary[np.array(cycle)]]]
-        first = int(np.argmin(loop))
-        loops.append(np.roll(loop, -first).astype(np.int64))
-    loops = [lp for lp in loops if len(lp) >= min_length]
-    loops.sort(key=lambda lp: (int(lp[0]), int(lp[1])))
-    return loops
+    return topology(mesh, weld="unique").boundary_loops("fan", min_length=min_length)

@@ -469,7 +469,7 @@ def joint_gap(parts, joint_mesh) -> float:
     >>> round(joint_gap({"body": open_box}, box), 6)
     0.0
     """
-    from .assembly import loop_distances
+    from .metrics import loop_distances
 
     distances = list(loop_distances(parts, joint_mesh).values())
     return float(np.mean(np.concatenate(distances))) if distances else math.nan

@@ -49,7 +49,8 @@ import trimesh
 from data_gen.io import atomic_write
 
 __all__ = ["WRITE_FORMATS", "PLY_LABEL_PROPERTIES", "SEAM_TOLERANCE", "MeshFileError", "LabeledMesh",
-           "load_mesh", "save_mesh", "load_labeled_mesh", "load_parts"]
+           "LABELED_WRITE_FORMATS", "load_mesh", "save_mesh", "load_labeled_mesh", "save_labeled_mesh",
+           "load_parts"]
 
 #: Extensions :func:`save_mesh` writes (trimesh's exporters).
 WRITE_FORMATS = ("obj", "ply", "stl", "off", "glb")
@@ -187,6 +188,90 @@ def save_mesh(mesh, path) -> Path:
     data = mesh.export(file_type=ext)
     if isinstance(data, str):
         data = data.encode("utf-8")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ValueError(f"cannot create the folder of {str(path)!r}: {err.strerror or err}") from None
+    atomic_write(path, lambda f: f.write(data))
+    return path
+
+
+LABELED_WRITE_FORMATS = ("obj", "ply")
+
+
+def save_labeled_mesh(mesh, face_labels, part_names, path) -> Path:
+    """Write a part-labelled mesh that :func:`load_labeled_mesh` (and other tools) read back.
+
+    OBJ: one group per part (``g seat``), named; PLY (binary little-endian): a ``label``
+    face property, the index into ``part_names`` (PLY has no names: read it back with
+    ``part_names=``; a header comment lists them). The OBJ lists the faces part by part, so
+    their order changes unless they were sorted by label; a PLY keeps it. Parts without
+    faces are left out of an OBJ. Written atomically.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        (V, 3) vertices, (F, 3) faces.
+    face_labels : (F,) int array_like
+        ``part_names[face_labels[i]]`` is the part of face ``i``.
+    part_names : sequence of str
+    path : str or Path
+        Ends in ``.obj`` or ``.ply``.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    ValueError
+        Another extension, a mesh without faces, labels that do not match the faces or
+        name no part, part names that are not distinct non-empty strings without spaces.
+
+    Examples
+    --------
+    >>> import data_gen, tempfile, os
+    >>> s = data_gen.generate("mug", 0)
+    >>> path = save_labeled_mesh(s.mesh, s.face_labels, s.part_names,
+    ...                          os.path.join(tempfile.mkdtemp(), "mug.obj"))
+    >>> back = load_labeled_mesh(path)
+    >>> back.part_names, bool((back.face_labels == s.face_labels).all())
+    (['body', 'handle'], True)
+    """
+    path = Path(path)
+    ext = _extension(path)
+    if ext not in LABELED_WRITE_FORMATS:
+        raise ValueError(f"cannot write {path.name!r}: labelled meshes are written as "
+                         + " or ".join("." + f for f in LABELED_WRITE_FORMATS))
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise ValueError(f"cannot write {path.name!r}: the mesh has no faces")
+    names = [str(n) for n in part_names]
+    if not names or len(set(names)) != len(names) or any(not n or n.split() != [n] for n in names):
+        raise ValueError(f"part_names must be distinct non-empty names without spaces, got {names}")
+    labels = np.asarray(face_labels)
+    if labels.shape != (len(mesh.faces),) or not np.issubdtype(labels.dtype, np.integer) \
+            or labels.min() < 0 or labels.max() >= len(names):
+        raise ValueError(f"face_labels must be {len(mesh.faces)} integers in [0, {len(names) - 1}], "
+                         f"got shape {labels.shape}, dtype {labels.dtype}")
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    faces = np.asarray(mesh.faces, dtype=np.int64)
+    if ext == "obj":
+        lines = [f"v {x!r} {y!r} {z!r}" for x, y, z in vertices.tolist()]
+        for k, name in enumerate(names):
+            mine = faces[labels == k] + 1
+            if len(mine):
+                lines.append(f"g {name}")
+                lines += [f"f {a} {b} {c}" for a, b, c in mine.tolist()]
+        data = ("\n".join(lines) + "\n").encode("ascii")
+    else:
+        header = ("ply\nformat binary_little_endian 1.0\n"
+                  f"comment part labels: {' '.join(f'{k}={n}' for k, n in enumerate(names))}\n"
+                  f"element vertex {len(vertices)}\nproperty double x\nproperty double y\nproperty double z\n"
+                  f"element face {len(faces)}\nproperty list uchar int vertex_indices\nproperty int label\n"
+                  "end_header\n").encode("ascii")
+        face_rows = np.zeros(len(faces), dtype=[("n", "u1"), ("v", "<i4", (3,)), ("label", "<i4")])
+        face_rows["n"], face_rows["v"], face_rows["label"] = 3, faces, labels
+        data = header + vertices.astype("<f8").tobytes() + face_rows.tobytes()
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as err:

@@ -37,10 +37,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import trimesh
 from scipy.spatial import cKDTree
 
 from ._checks import (check_labels, check_mesh, check_nonnegative_float, check_points, check_positive_int,
                       check_seed, check_tau)
+from .erosion import boundary_loops
 from .occupancy import contains
 from .settings import N_CHAMFER, REACH_THRESHOLD
 from .sampling import joint_focused_samples
@@ -48,7 +50,7 @@ from .surface import boundary_distance, sample_surface, segmentation_boundary
 
 __all__ = ["JointVolume", "joint_volume_points", "eroded_occupancy", "iou",
            "chamfer_distance", "light_field_distance",
-           "piece_count", "is_joined", "loop_reach", "REACH_THRESHOLD"]
+           "piece_count", "is_joined", "loop_reach", "loop_distances", "loop_gaps", "REACH_THRESHOLD"]
 
 N_SURFACE = 65536        # surface samples that decide which interior points are eroded-part material
 
@@ -445,7 +447,7 @@ def loop_reach(parts, joint_mesh, threshold: float = REACH_THRESHOLD, *, names=N
     The loops are those of :func:`coalesce_lite.erosion.boundary_loops`, all loops of
     a part pooled (a leg part of four legs: the vertices of its four cuts).
 
-    The distances are those of :func:`coalesce_lite.assembly.loop_distances` (exact
+    The distances are those of :func:`loop_distances` (exact
     point-to-triangle distances), thresholded.
 
     Parameters
@@ -500,8 +502,73 @@ def loop_reach(parts, joint_mesh, threshold: float = REACH_THRESHOLD, *, names=N
         unknown = [k for k in parts if k not in keys]
         if unknown:
             raise ValueError(f"unknown part(s) {unknown}: the part names are {keys}")
-    from .assembly import loop_distances  # assembly imports the networks: load it only here
 
     distances = loop_distances({name: parts[name] for name in keys if name in parts}, joint_mesh)
     return {name: float(np.mean(distances[name] <= threshold)) if name in distances else float("nan")
             for name in keys}
+
+
+# ----------------------------------------------------------------------------- seams: loop to joint distances
+
+def loop_gaps(parts, joint_mesh) -> dict:
+    """Per part, the mean distance from its boundary-loop vertices to the joint's surface.
+
+    How closely the joint meets each seam (0: the joint runs through every loop vertex).
+
+    Parameters
+    ----------
+    parts : dict of str to trimesh.Trimesh
+        Placed eroded parts (open along their cuts).
+    joint_mesh : trimesh.Trimesh
+
+    Returns
+    -------
+    dict of str to float
+        Only parts with an open boundary; empty when the joint has no faces.
+
+    Examples
+    --------
+    >>> box = trimesh.creation.box()
+    >>> open_box = trimesh.Trimesh(box.vertices, box.faces[2:], process=False)
+    >>> {k: round(v, 6) for k, v in loop_gaps({"body": open_box}, box).items()}
+    {'body': 0.0}
+    """
+    return {name: float(np.mean(d)) for name, d in loop_distances(parts, joint_mesh).items()}
+
+
+def loop_distances(parts, joint_mesh) -> dict:
+    """Per part, the distance of every boundary-loop vertex to the joint's surface (its triangles).
+
+    Exact point-to-triangle distances (``trimesh.proximity.closest_point``), not distances to
+    the joint's vertices: a loop vertex over the middle of a large joint triangle is at the
+    distance to that triangle.
+
+    Parameters
+    ----------
+    parts : dict of str to trimesh.Trimesh
+        Placed eroded parts (open along their cuts).
+    joint_mesh : trimesh.Trimesh or None
+
+    Returns
+    -------
+    dict of str to (K,) float64 array
+        Only parts with an open boundary, K their loop vertices (the loops of
+        :func:`~coalesce_lite.erosion.boundary_loops` one after the other); empty when the
+        joint is None or has no faces.
+
+    Examples
+    --------
+    >>> box = trimesh.creation.box()
+    >>> open_box = trimesh.Trimesh(box.vertices, box.faces[2:], process=False)
+    >>> {k: v.shape for k, v in loop_distances({"body": open_box}, box).items()}
+    {'body': (4,)}
+    """
+    if joint_mesh is None or len(joint_mesh.faces) == 0:
+        return {}
+    out = {}
+    for name, part in parts.items():
+        loops = boundary_loops(part)
+        if loops:
+            vertices = np.asarray(part.vertices)[np.concatenate(loops)]
+            out[name] = trimesh.proximity.closest_point(joint_mesh, vertices)[1]
+    return out

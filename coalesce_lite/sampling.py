@@ -36,8 +36,9 @@ from scipy.spatial import cKDTree
 
 from ._checks import check_labels, check_mesh, check_seed, check_tau
 from .occupancy import inside_test
-from .surface import (_edge_faces, boundary_distance, sample_surface, segmentation_boundary,
-                      weld_vertices)
+from .settings import N_MATCH   # |N(J)|, the match points of L_match (paper: 1024)
+from .surface import boundary_distance, sample_surface, segmentation_boundary
+from .topology import MeshTopology, weld_vertices
 
 __all__ = ["JointSamples", "joint_focused_samples", "group_sizes", "DILATION_STEPS", "N_MATCH",
            "BALANCE_MODES"]
@@ -45,7 +46,6 @@ __all__ = ["JointSamples", "joint_focused_samples", "group_sizes", "DILATION_STE
 VERSION = "1.0"         # bump when the samples change (it goes into dataset configuration hashes)
 
 DILATION_STEPS = 5      # paper: "5 steps of volumetric inflation"
-N_MATCH = 1024          # paper: |N(J)| = 1024 points for L_match
 _N_SURFACE = 65536      # random surface samples for groups 0/1 and the match points
 _MAX_ROUNDS = 50        # rejection-sampling rounds before giving up
 _STRADDLE_STOP = 8.0    # straddling triangles this many lattice spacings across get a lattice
@@ -402,15 +402,10 @@ def _boundary_pairs(mesh, labels: np.ndarray):
     where three or more labels meet gets its smallest and largest label.
     """
     verts, faces, _ = weld_vertices(mesh.vertices, mesh.faces)
-    edges, edge_of = _edge_faces(faces)
-    flat_edge = edge_of.reshape(-1)
-    flat_label = np.repeat(np.asarray(labels, dtype=np.int64), 3)
-    lo = np.full(len(edges), np.iinfo(np.int64).max)
-    hi = np.full(len(edges), np.iinfo(np.int64).min)
-    np.minimum.at(lo, flat_edge, flat_label)
-    np.maximum.at(hi, flat_edge, flat_label)
+    topo = MeshTopology.of(verts, faces)       # as segmentation_boundary: welded, every face kept
+    lo, hi = topo.edge_value_range(labels)
     chosen = lo != hi
-    return verts[edges[chosen]].reshape(-1, 2, 3), np.stack([lo[chosen], hi[chosen]], axis=1)
+    return verts[topo.edges[chosen]].reshape(-1, 2, 3), np.stack([lo[chosen], hi[chosen]], axis=1)
 
 
 def _voxel_centres(idx: np.ndarray, resolution: int) -> np.ndarray:

@@ -30,6 +30,11 @@ Stitching has four steps and three checks and repairs of the result:
    across a joint that runs on into its part, a blended joint through the part
    beside its seam) stay and are counted.
 
+The joint mesh is read once into a :class:`JointGraph` (duplicates welded, vertex
+normals, 1-rings, a KD-tree and its :class:`~coalesce_lite.topology.MeshTopology`) that
+matching and cutting share; all mesh connectivity here (half-edges, loops, fans,
+closedness) is :mod:`coalesce_lite.topology`'s.
+
 On the 20 + 20 held-out shapes of ``benchmarks/bench_stitching.py`` (shipped
 networks, 128^3 joints) all 40 outputs are watertight, manifold and enclose a
 positive volume; seams close 115 of the mugs' 126 part loops and 172 of the
@@ -77,8 +82,9 @@ from scipy.spatial import cKDTree
 
 from ._checks import check_mesh, check_positive_float, check_positive_int
 from .erosion import boundary_loops
+from .topology import MeshTopology, lowest_copies
 
-__all__ = ["LoopMatch", "LoopMatching", "match_loop", "match_loops", "loop_cost",
+__all__ = ["LoopMatch", "LoopMatching", "JointGraph", "match_loop", "match_loops", "loop_cost",
            "CutJoint", "cut_joint", "blend_joint", "ring_faces", "StitchResult", "stitch",
            "is_manifold", "cap_holes", "intersecting_pairs", "self_intersections", "unite_pieces",
            "MAX_DISTANCE", "MIN_COVERAGE"]
@@ -210,8 +216,54 @@ def _skipped(reason: str, **extra) -> LoopMatch:
 
 # ----------------------------------------------------------------------------- the joint mesh as a graph
 
-class _Joint:
-    """Joint-mesh vertices with duplicates merged, outward vertex normals, 1-rings and a KD-tree."""
+class JointGraph:
+    """The joint mesh as the loop walk and the cut see it, built once per joint mesh.
+
+    Exact duplicate vertices are merged onto their lowest index (so indices still
+    address ``mesh.vertices``) and the faces that this leaves degenerate are dropped
+    (:meth:`coalesce_lite.topology.MeshTopology.of` with ``weld="lowest"``).  Pass it
+    instead of the joint mesh to :func:`match_loop`, :func:`match_loops` and
+    :func:`cut_joint` to build it only once (:func:`stitch` does).
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        The joint mesh, outward normals.
+
+    Attributes
+    ----------
+    mesh : trimesh.Trimesh
+        The mesh it was built from.
+    topology : coalesce_lite.topology.MeshTopology
+        Its welded topology (``weld="lowest"``).
+    vertices : (V, 3) float64
+        ``mesh.vertices``.
+    rep : (V,) int64
+        Each vertex's lowest-index copy.
+    faces : (F', 3) int64
+        The welded, non-degenerate faces, indices into ``vertices``.
+    used : (U,) int64
+        The vertices those faces use, ascending.
+    normals : (V, 3) float64
+        Area-weighted vertex normals of the welded faces (zero for unused vertices).
+    edges : (E, 2) int64
+        The welded edges ``(a, b)``, ``a < b``, sorted.
+    indptr, neighbours : (V + 1,) and (2E,) int64
+        The 1-rings: the neighbours of ``v`` are ``neighbours[indptr[v]:indptr[v + 1]]``, ascending.
+
+    Raises
+    ------
+    ValueError
+        ``mesh`` not a Trimesh, empty or with NaN/infinite vertices, or only
+        degenerate faces once duplicates are merged.
+
+    Examples
+    --------
+    >>> import trimesh
+    >>> graph = JointGraph(trimesh.creation.box())
+    >>> len(graph.used), len(graph.edges), graph.ring(0).tolist()
+    (8, 18, [0, 1, 2, 3, 4])
+    """
 
     def __init__(self, mesh):
         if not isinstance(mesh, trimesh.Trimesh):
@@ -219,10 +271,9 @@ class _Joint:
         check_mesh(mesh, "joint_mesh")
         verts = np.asarray(mesh.vertices, dtype=np.float64)
         # merge exact duplicates onto their lowest index, so indices still address mesh.vertices
-        _, first, inverse = np.unique(verts, axis=0, return_index=True, return_inverse=True)
-        self.rep = rep = first[inverse.reshape(-1)]      # (V,) each vertex's lowest-index copy
-        faces = rep[np.asarray(mesh.faces, dtype=np.int64)]
-        faces = faces[(faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])]
+        self.topology = topo = MeshTopology.of(verts, mesh.faces, weld="lowest")
+        self.rep = topo.vertex_map                       # (V,) each vertex's lowest-index copy
+        faces = topo.faces
         if len(faces) == 0:
             raise ValueError("joint_mesh has only degenerate faces once duplicate vertices are merged")
         tri = verts[faces]
@@ -232,28 +283,31 @@ class _Joint:
             np.add.at(normals, faces[:, k], weighted)
         length = np.linalg.norm(normals, axis=1, keepdims=True)
         self.normals = np.divide(normals, length, out=np.zeros_like(normals), where=length > 0)
-        edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-        edges = np.unique(np.sort(edges, axis=1), axis=0)
+        edges = topo.edges
         both = np.concatenate([edges, edges[:, ::-1]])
         both = both[np.lexsort((both[:, 1], both[:, 0]))]
         self.indptr = np.searchsorted(both[:, 0], np.arange(len(verts) + 1))
         self.neighbours = both[:, 1]
-        self.edges = {(int(a), int(b)) for a, b in edges}
+        self.edges = edges
+        self._edge_set = {(int(a), int(b)) for a, b in edges}
         used = np.unique(faces)
+        self.mesh = mesh
         self.faces = faces
         self.used = used
         self.vertices = verts
         self.tree = cKDTree(verts[used])
+        self._lists = None
 
     def lists(self):
         """Vertices, normals (lists of 3-lists of floats) and 1-rings (list of lists), made once."""
-        if getattr(self, "_lists", None) is None:
+        if self._lists is None:
             self._lists = (self.vertices.tolist(), self.normals.tolist(),
                            [self.neighbours[a:b].tolist() for a, b in zip(self.indptr[:-1], self.indptr[1:])])
         return self._lists
 
     def adjacent(self, a: int, b: int) -> bool:
-        return (min(a, b), max(a, b)) in self.edges
+        """Whether vertices ``a`` and ``b`` share a (welded) edge."""
+        return (min(a, b), max(a, b)) in self._edge_set
 
     def ring(self, v: int) -> np.ndarray:
         """``v`` followed by its 1-ring."""
@@ -272,6 +326,11 @@ class _Joint:
             cost = loop_cost(p, n, self.vertices[idx], self.normals[idx])
         order = np.lexsort((idx, cost))          # lowest cost, then lowest index: deterministic
         return int(idx[order[0]])
+
+
+def _graph(joint_mesh) -> JointGraph:
+    """``joint_mesh`` itself when it is a JointGraph already, else the JointGraph of it."""
+    return joint_mesh if isinstance(joint_mesh, JointGraph) else JointGraph(joint_mesh)
 
 
 # ----------------------------------------------------------------------------- the walk
@@ -304,7 +363,7 @@ def _coverage(part_index: np.ndarray, n: int) -> float:
     return float(1.0 - (gaps.max() - 1) / n)
 
 
-def _walk(sv, sn, joint: _Joint, r: int, max_distance: float):
+def _walk(sv, sn, joint: JointGraph, r: int, max_distance: float):
     """One walk from part-loop position ``r``: (cycle vertices, part indices) or a reason string."""
     n = len(sv)
     current = joint.closest(sv[r], sn[r])
@@ -371,7 +430,7 @@ def _check_loop(part_vertices, part_normals):
     return sv, sn
 
 
-def _match(sv, sn, joint: _Joint, starts: int, max_distance: float) -> LoopMatch:
+def _match(sv, sn, joint: JointGraph, starts: int, max_distance: float) -> LoopMatch:
     n = len(sv)
     best, reasons = None, []
     for r in sorted({(k * n) // starts for k in range(starts)}):
@@ -404,10 +463,11 @@ def match_loop(part_vertices, part_normals, joint_mesh, *, starts: int = 4,
         loop from :func:`~coalesce_lite.erosion.boundary_loops`), L >= 3.
     part_normals : (L, 3) array_like of float
         Their outward normals (``part.vertex_normals[loop]``); normalised here.
-    joint_mesh : trimesh.Trimesh
+    joint_mesh : trimesh.Trimesh or JointGraph
         The synthesised joint, vertex normals pointing outward (face winding
         counter-clockwise seen from outside).  Exact duplicate vertices are
-        merged (onto the lowest index) before walking.
+        merged (onto the lowest index) before walking.  A :class:`JointGraph`
+        of it may be given instead, to reuse one built before.
     starts : int, default 4
         Number of start points, evenly spaced around the part loop.
     max_distance : float, default MAX_DISTANCE (0.1)
@@ -441,11 +501,11 @@ def match_loop(part_vertices, part_normals, joint_mesh, *, starts: int = 4,
     sv, sn = _check_loop(part_vertices, part_normals)
     starts = check_positive_int(starts, "starts")
     max_distance = check_positive_float(max_distance, "max_distance")
-    return _match(sv, sn, _Joint(joint_mesh), starts, max_distance)
+    return _match(sv, sn, _graph(joint_mesh), starts, max_distance)
 
 
 def match_loops(parts, joint_mesh, *, min_length: int = 7, starts: int = 4,
-                max_distance: float = MAX_DISTANCE, _joint=None) -> LoopMatching:
+                max_distance: float = MAX_DISTANCE) -> LoopMatching:
     """Match every boundary loop of every eroded part to a loop on the joint mesh.
 
     Parameters
@@ -453,8 +513,9 @@ def match_loops(parts, joint_mesh, *, min_length: int = 7, starts: int = 4,
     parts : dict of str to trimesh.Trimesh
         Eroded parts (values of :func:`~coalesce_lite.erosion.erode`, placed
         where they are assembled), open along their cuts.
-    joint_mesh : trimesh.Trimesh
-        The synthesised joint, outward normals (see :func:`match_loop`).
+    joint_mesh : trimesh.Trimesh or JointGraph
+        The synthesised joint, outward normals, or its :class:`JointGraph`
+        (see :func:`match_loop`).
     min_length : int, default 7
         Part loops with fewer vertices are skipped (the authors drop loops of
         6 vertices or fewer).
@@ -497,7 +558,7 @@ def match_loops(parts, joint_mesh, *, min_length: int = 7, starts: int = 4,
         raise ValueError(f"min_length must be a non-negative integer, got {min_length!r}")
     starts = check_positive_int(starts, "starts")
     max_distance = check_positive_float(max_distance, "max_distance")
-    joint = _joint if _joint is not None else _Joint(joint_mesh)
+    joint = _graph(joint_mesh)
 
     loops, warnings = [], []
     for name, mesh in parts.items():
@@ -550,44 +611,12 @@ class CutJoint:
     removed_faces: int
 
 
-def _half_edge_faces(faces: np.ndarray, n: int) -> dict:
-    """Directed edge ``a * n + b`` -> the (first) face holding the half-edge ``a -> b``."""
-    keys = np.concatenate([faces[:, 0] * n + faces[:, 1], faces[:, 1] * n + faces[:, 2],
-                           faces[:, 2] * n + faces[:, 0]])
-    owner = np.tile(np.arange(len(faces)), 3)
-    out = {}
-    for k, f in zip(keys.tolist(), owner.tolist()):
-        out.setdefault(k, f)
-    return out
-
-
-def _components(faces: np.ndarray, n: int, cut: set) -> np.ndarray:
-    """Face components where faces meet over an edge that is not in ``cut`` (sorted vertex pairs)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    owner = np.tile(np.arange(len(faces)), 3)
-    key = np.minimum(e[:, 0], e[:, 1]) * n + np.maximum(e[:, 0], e[:, 1])
-    if cut:
-        keep = ~np.isin(key, np.fromiter((a * n + b for a, b in cut), dtype=np.int64))
-        key, owner = key[keep], owner[keep]
-    order = np.argsort(key, kind="stable")
-    key, owner = key[order], owner[order]
-    same = key[1:] == key[:-1]
-    rows, cols = owner[:-1][same], owner[1:][same]
-    graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(faces), len(faces)))
-    return connected_components(graph, directed=False)[1]
-
-
-def _sides(loop: np.ndarray, half: dict, n: int):
+def _sides(loop: np.ndarray, topo: MeshTopology):
     """Faces left (inside the part: ``u -> v``) and right (kept: ``v -> u``) of a directed loop; None if open."""
-    inside, outside = [], []
-    for u, v in zip(loop.tolist(), np.roll(loop, -1).tolist()):
-        a, b = half.get(u * n + v), half.get(v * n + u)
-        if a is None or b is None:
-            return None
-        inside.append(a)
-        outside.append(b)
+    after = np.roll(loop, -1)
+    inside, outside = topo.half_edge_faces(loop, after), topo.half_edge_faces(after, loop)
+    if np.any(inside < 0) or np.any(outside < 0):
+        return None
     return inside, outside
 
 
@@ -600,18 +629,18 @@ def _loop_numbers(matching: LoopMatching) -> list:
     return out
 
 
-def _cut_conflict(faces: np.ndarray, n: int, loops: list, sides: list):
+def _cut_conflict(topo: MeshTopology, loops: list, sides: list):
     """Face components after cutting along ``loops``, and the loops touching a component on both sides."""
     cut = {(min(a, b), max(a, b)) for _, _, loop in loops
            for a, b in zip(loop.tolist(), np.roll(loop, -1).tolist())}
-    comp = _components(faces, n, cut)
+    comp, _ = topo.face_components(sorted(cut))
     inner = [set(comp[s[0]].tolist()) for s in sides]
     outer = [set(comp[s[1]].tolist()) for s in sides]
     both = set().union(*inner) & set().union(*outer) if sides else set()
     return comp, [k for k in range(len(loops)) if (inner[k] | outer[k]) & both]
 
 
-def cut_joint(joint_mesh, matching: LoopMatching, *, _joint=None) -> CutJoint:
+def cut_joint(joint_mesh, matching: LoopMatching) -> CutJoint:
     """Cut the joint mesh along the matched loops and drop the side inside the parts.
 
     A joint loop runs the same way as its part loop, and a part's faces lie
@@ -636,8 +665,9 @@ def cut_joint(joint_mesh, matching: LoopMatching, *, _joint=None) -> CutJoint:
 
     Parameters
     ----------
-    joint_mesh : trimesh.Trimesh
-        The joint mesh that ``matching`` was computed on.
+    joint_mesh : trimesh.Trimesh or JointGraph
+        The joint mesh that ``matching`` was computed on, or its :class:`JointGraph`
+        (the one given to :func:`match_loops`, to build it only once).
     matching : LoopMatching
         From :func:`match_loops`.
 
@@ -658,9 +688,9 @@ def cut_joint(joint_mesh, matching: LoopMatching, *, _joint=None) -> CutJoint:
     """
     if not isinstance(matching, LoopMatching):
         raise ValueError(f"matching must be a LoopMatching (from match_loops), got {type(matching).__name__}")
-    joint = _joint if _joint is not None else _Joint(joint_mesh)
+    joint = _graph(joint_mesh)
+    topo = joint.topology                  # faces: joint.faces, vertices: joint.vertices
     faces, n = joint.faces, len(joint.vertices)
-    half = _half_edge_faces(faces, n)
     warnings, loops, sides, claimed = [], [], [], set()
     order = sorted((m.mean_distance, i) for i, m in enumerate(matching.loops) if m.matched)
     number = _loop_numbers(matching)
@@ -673,7 +703,7 @@ def cut_joint(joint_mesh, matching: LoopMatching, *, _joint=None) -> CutJoint:
         if claimed.intersection(loop.tolist()):
             warnings.append(f"{label} not stitched: its joint loop shares vertices with a loop already cut along")
             continue
-        side = _sides(loop, half, n)
+        side = _sides(loop, topo)
         if side is None:
             warnings.append(f"{label} not stitched: its joint loop runs along an open edge of the joint mesh")
             continue
@@ -683,14 +713,14 @@ def cut_joint(joint_mesh, matching: LoopMatching, *, _joint=None) -> CutJoint:
     # all loops at once; while some component is on both sides, drop the farthest loop touching one
     dropped = []
     while True:
-        comp, conflict = _cut_conflict(faces, n, loops, sides)
+        comp, conflict = _cut_conflict(topo, loops, sides)
         if not conflict:
             break
         bad = max(conflict, key=lambda k: (loops[k][1].mean_distance, loops[k][0]))
         dropped.append((loops.pop(bad), sides.pop(bad)))
     # then give every dropped loop a second chance, closest first: fewer cuts may have made it clean
     for (i, m, loop), side in sorted(dropped, key=lambda d: (d[0][1].mean_distance, d[0][0])):
-        trial_comp, conflict = _cut_conflict(faces, n, loops + [(i, m, loop)], sides + [side])
+        trial_comp, conflict = _cut_conflict(topo, loops + [(i, m, loop)], sides + [side])
         if conflict:
             warnings.append(f"part {m.part!r}, loop {number[i]} not stitched: cutting along it does not "
                             "separate the joint mesh (both sides stay connected)")
@@ -851,7 +881,8 @@ def is_manifold(mesh) -> bool:
     closed fan for an interior vertex, an open one on a boundary) and no edge
     through ``v`` is held by more than two faces.  Vertices no face uses are
     ignored.  Self-intersections are *not* checked: two sheets that cross
-    without sharing vertices pass.
+    without sharing vertices pass.  This is
+    :attr:`coalesce_lite.topology.MeshTopology.is_manifold` of the faces (unwelded).
 
     Parameters
     ----------
@@ -876,68 +907,14 @@ def is_manifold(mesh) -> bool:
     >>> is_manifold(bowtie)                     # two boxes sharing a single vertex
     False
     """
-    faces = np.asarray(mesh.faces, dtype=np.int64).reshape(-1, 3)
-    if len(faces) == 0:
-        return False
-    if np.any((faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 2] == faces[:, 0])):
-        return False
-    centre, fan, spoke_faces = _fans(faces)
-    if spoke_faces.max() > 2:
-        return False                               # an edge in three or more faces
-    return bool(len(np.unique(fan)) == len(np.unique(centre)))     # one fan per vertex
+    return MeshTopology.of(None, np.asarray(mesh.faces, dtype=np.int64).reshape(-1, 3)).is_manifold
 
 
 # ----------------------------------------------------------------------------- (v) the fallback: caps
 
-def _fans(faces: np.ndarray):
-    """Each corner's fan: (corner vertex (3F,), fan id (3F,), spoke face counts (S,))."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-    n = int(faces.max()) + 1
-    # each corner (v; a, b) links the spoke v-a to the spoke v-b in v's fan
-    centre = faces.reshape(-1)
-    left = np.roll(faces, -1, axis=1).reshape(-1)
-    right = np.roll(faces, -2, axis=1).reshape(-1)
-    spokes, inverse = np.unique(np.concatenate([centre * n + left, centre * n + right]), return_inverse=True)
-    inverse = inverse.reshape(-1)
-    a, b = inverse[:len(centre)], inverse[len(centre):]
-    graph = coo_matrix((np.ones(len(a)), (a, b)), shape=(len(spokes), len(spokes)))
-    fan = connected_components(graph, directed=False)[1][a]
-    return centre, fan, np.bincount(np.concatenate([a, b]), minlength=len(spokes))
-
-
-def _open_loops(faces: np.ndarray):
-    """Closed chains of boundary half-edges (``a -> b`` with no face holding ``b -> a``), and leftovers.
-
-    At a vertex with several boundary half-edges leaving it the chain takes
-    the lowest-numbered free one.  Returns (list of (K,) vertex arrays, the
-    number of boundary half-edges that closed no chain).
-    """
-    directed = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    n = int(faces.max()) + 1
-    key = directed[:, 0] * n + directed[:, 1]
-    open_ = directed[~np.isin(directed[:, 1] * n + directed[:, 0], key)]
-    open_ = np.unique(open_, axis=0)                      # sorted by start vertex: deterministic
-    leaving = {}
-    for a, b in open_.tolist():
-        leaving.setdefault(a, []).append(b)
-    loops, left_over = [], 0
-    for start in sorted(leaving):
-        while leaving.get(start):
-            chain, v = [start], leaving[start].pop(0)
-            while v != start and leaving.get(v):
-                chain.append(v)
-                v = leaving[v].pop(0)
-            if v == start and len(chain) >= 3:
-                loops.append(np.asarray(chain, dtype=np.int64))
-            else:
-                left_over += len(chain)
-    return loops, left_over
-
-
 def _split_fans(verts: np.ndarray, faces: np.ndarray):
     """Give every extra fan of a vertex its own copy of the vertex (same position): (verts, faces, copies)."""
-    centre, fan, _ = _fans(faces)
+    centre, fan, _ = MeshTopology.of(None, faces).fans()
     pairs = np.unique(np.stack([centre, fan], axis=1), axis=0)          # one row per (vertex, fan)
     first = np.concatenate([[True], pairs[1:, 0] != pairs[:-1, 0]])
     extra = pairs[~first]
@@ -976,7 +953,8 @@ def cap_holes(verts, faces, *, owners=(), part_loops=None):
     cap triangle ``(b, a, c)``, ``c`` a new vertex at the mean of its loop,
     so caps are wound consistently with the faces they close.  Boundary
     half-edges are chained into loops (a vertex where several leave takes the
-    lowest-numbered free one).  Then a vertex whose faces form several fans
+    lowest-numbered free one: :meth:`coalesce_lite.topology.MeshTopology.boundary_loops`
+    with ``pinch="lowest"``, on the faces as given).  Then a vertex whose faces form several fans
     (two sheets meeting at one point) gets one copy per extra fan, so that
     every vertex is manifold.  A cap is a topological patch: it may cut
     through other faces (:func:`self_intersections` counts where).
@@ -1027,7 +1005,7 @@ def cap_holes(verts, faces, *, owners=(), part_loops=None):
         return verts, faces, [], 0
     if faces.min() < 0 or faces.max() >= len(verts):
         raise ValueError(f"faces index vertices outside [0, {len(verts)})")
-    loops, left_over = _open_loops(faces)
+    loops, left_over = MeshTopology.of(None, faces).boundary_loops("lowest", return_left_over=True)
     new_verts, new_faces, caps = [verts], [faces], []
     count = len(verts)
     for loop in loops:
@@ -1048,14 +1026,6 @@ def cap_holes(verts, faces, *, owners=(), part_loops=None):
 _CHUNK = 50_000
 #: Faces round one vertex above which the broad phase skips their pairs among themselves at once.
 _STAR = 32
-
-
-def _weld(verts: np.ndarray) -> np.ndarray:
-    """(V,) index of each vertex's lowest-index copy at the bit-identical position."""
-    if len(verts) == 0:
-        return np.zeros(0, dtype=np.int64)
-    _, first, inverse = np.unique(verts, axis=0, return_index=True, return_inverse=True)
-    return first[inverse.reshape(-1)].astype(np.int64)
 
 
 def _bisect_large(tri: np.ndarray, limit: float, budget: int):
@@ -1230,7 +1200,7 @@ def intersecting_pairs(mesh) -> np.ndarray:
         raise ValueError("mesh has NaN or infinite vertices")
     if len(faces) < 2:
         return np.zeros((0, 2), dtype=np.int64)
-    welded = _weld(verts)[faces]
+    welded = lowest_copies(verts)[faces]
     tri = verts[faces]
     valence = np.bincount(welded.ravel(), minlength=len(verts))
     hub = np.argmax(valence[welded], axis=1)                # each face's vertex of most faces
@@ -1282,21 +1252,7 @@ class _UnionFailed(RuntimeError):
 
 def _pieces(faces: np.ndarray, welded: np.ndarray):
     """(F,) piece label of every face (faces joined over shared welded edges, as ``piece_count``) and the count."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    n = len(faces)
-    w = welded[faces]
-    a, b = np.concatenate([w[:, 0], w[:, 1], w[:, 2]]), np.concatenate([w[:, 1], w[:, 2], w[:, 0]])
-    key = np.minimum(a, b) * (int(w.max()) + 1) + np.maximum(a, b)
-    face = np.tile(np.arange(n), 3)
-    order = np.argsort(key, kind="stable")
-    key, face = key[order], face[order]
-    start = np.concatenate([[True], key[1:] != key[:-1]])
-    first = face[np.flatnonzero(start)[np.cumsum(start) - 1]]   # the first face holding each edge
-    graph = coo_matrix((np.ones(len(face), dtype=np.int8), (face, first)), shape=(n, n))
-    count, labels = connected_components(graph, directed=False)
-    return labels.astype(np.int64), int(count)
+    return MeshTopology.of(None, welded[faces]).face_components()
 
 
 def _winding_number(point: np.ndarray, tri: np.ndarray) -> float:
@@ -1417,7 +1373,7 @@ def unite_pieces(mesh, *, pairs=None):
             "self_intersections_after": int(len(pairs)), "warnings": []}
     if len(faces) == 0:
         return mesh, info
-    labels, count = _pieces(faces, _weld(verts))
+    labels, count = _pieces(faces, lowest_copies(verts))
     info["pieces_before"] = info["pieces_after"] = count
     members = [np.flatnonzero(labels == k) for k in range(count)]
     tri = verts[faces]
@@ -1586,15 +1542,8 @@ class StitchResult:
 
 def _closed(faces) -> tuple:
     """(every edge in exactly two faces, opposite ways; number of edges in one face) for (F, 3) faces."""
-    faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-    if len(faces) == 0:
-        return False, 0
-    directed = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    n = int(faces.max()) + 1
-    undirected = np.unique(np.minimum(directed[:, 0], directed[:, 1]) * n + np.maximum(directed[:, 0], directed[:, 1]),
-                           return_counts=True)[1]
-    once = len(np.unique(directed[:, 0] * n + directed[:, 1])) == len(directed)
-    return bool(np.all(undirected == 2) and once), int(np.sum(undirected == 1))
+    topo = MeshTopology.of(None, np.asarray(faces, dtype=np.int64).reshape(-1, 3))
+    return topo.is_closed, topo.n_open_edges
 
 
 def _combine(parts: dict, joint: trimesh.Trimesh, rings=()):
@@ -1623,10 +1572,11 @@ def stitch(parts, joint_mesh, *, matching: LoopMatching | None = None, weight: f
 
     :func:`match_loops` (unless ``matching`` is given), :func:`cut_joint`,
     :func:`blend_joint`, then a :func:`ring_faces` ring per cut loop.  Part
-    loops without a match are named in ``warnings``.  If a step fails on
-    the geometry, or no loop can be cut along, the joint is kept as it came,
-    unstitched, next to the parts, and ``warnings`` says so.  Never raises
-    on a hard case, only on bad input.  Then, with ``cap=True``, whatever is
+    loops without a match are named in ``warnings``.  When no loop can be
+    cut along (nothing matched, or every match conflicts), the joint is kept
+    as it came, unstitched, next to the parts: that fallback is a result
+    (``stats["fallback"]``, a warning), not an exception.  A hard shape never
+    raises; bad input does, and so would a bug, with its traceback.  Then, with ``cap=True``, whatever is
     still open (part loops without a stitched seam, open boundaries of the
     joint) is closed by :func:`cap_holes`, one warning per cap, so that the
     result is watertight and manifold.  Then, with ``unite=True``, closed
@@ -1682,21 +1632,19 @@ def stitch(parts, joint_mesh, *, matching: LoopMatching | None = None, weight: f
         raise ValueError(f"cap must be True or False, got {cap!r}")
     if not isinstance(unite, (bool, np.bool_)):
         raise ValueError(f"unite must be True or False, got {unite!r}")
-    joint = _Joint(joint_mesh)                   # validates the joint mesh; built once for matching and cutting
+    joint = JointGraph(joint_mesh)               # validates the joint mesh; built once for matching and cutting
     if matching is None:
-        matching = match_loops(parts, joint_mesh, min_length=min_length, starts=starts,
-                               max_distance=max_distance, _joint=joint)
+        matching = match_loops(parts, joint, min_length=min_length, starts=starts,
+                               max_distance=max_distance)
     warnings = list(matching.warnings)
     stats = {"loops": len(matching.loops), "matched": len(matching.matched), "stitched": 0,
              "removed_faces": 0, "ring_faces": 0, "loop_distance_before": float("nan"),
              "loop_distance_after": float("nan"), "boundary_edges": 0, "fallback": False}
     # where each part's vertices start in the combined mesh; the joint's start at part_offsets[-1]
     part_offsets = np.cumsum([0] + [len(m.vertices) for m in parts.values()])
-    try:
-        cut = cut_joint(joint_mesh, matching, _joint=joint)
-        warnings.extend(cut.warnings)
-        if not cut.loops:
-            raise RuntimeError("no matched loop could be cut along")
+    cut = cut_joint(joint, matching)
+    warnings.extend(cut.warnings)
+    if cut.loops:
         blended = blend_joint(cut, parts, weight=weight)
         idx, target = _loop_targets(cut.loops, parts)
         before = np.linalg.norm(np.asarray(cut.mesh.vertices)[idx] - target, axis=1).mean()
@@ -1710,8 +1658,8 @@ def stitch(parts, joint_mesh, *, matching: LoopMatching | None = None, weight: f
                      ring_faces=int(sum(len(r) for r in rings)),
                      loop_distance_before=float(before), loop_distance_after=float(after))
         joint_out = blended
-    except Exception as err:  # noqa: BLE001 - stitching trouble is a warning, never a crash
-        warnings.append(f"stitching fell back to the unstitched joint: {err}")
+    else:                                        # the fallback: nothing to sew along
+        warnings.append("stitching fell back to the unstitched joint: no matched loop could be cut along")
         # exact duplicate vertices merged (as for matching), so that the joint's own seams do not look open
         verts, faces, _ = _combine(parts, trimesh.Trimesh(joint.vertices, joint.faces, process=False))
         stats.update(stitched=0, fallback=True)
@@ -1724,11 +1672,7 @@ def stitch(parts, joint_mesh, *, matching: LoopMatching | None = None, weight: f
         owners.append(("the joint", owners[-1][2], len(verts)))
         part_loops = {name: [m.part_loop for m in matching.loops if m.part == name] for name in parts}
         n_verts = len(verts)
-        try:
-            verts, faces, caps, left_over = cap_holes(verts, faces, owners=owners, part_loops=part_loops)
-        except Exception as err:  # noqa: BLE001 - a failed cap leaves the mesh open, never a crash
-            warnings.append(f"capping failed ({type(err).__name__}: {err}); the open boundaries stay open")
-            caps, left_over = [], 0
+        verts, faces, caps, left_over = cap_holes(verts, faces, owners=owners, part_loops=part_loops)
         warnings.extend(f"{c} capped with a fan to its centroid: no stitched seam closes it" for c in caps)
         if left_over:
             warnings.append(f"{left_over} open edges could not be chained into loops and stay open")
@@ -1750,7 +1694,7 @@ def stitch(parts, joint_mesh, *, matching: LoopMatching | None = None, weight: f
         timings["union"] = time.perf_counter() - clock
         faces = np.asarray(mesh.faces, dtype=np.int64)
     else:
-        stats.update(pieces=_pieces(faces, _weld(verts))[1] if len(faces) else 0, self_intersections=int(len(pairs)))
+        stats.update(pieces=_pieces(faces, lowest_copies(verts))[1] if len(faces) else 0, self_intersections=int(len(pairs)))
     if stats["self_intersections"]:
         warnings.append(f"{stats['self_intersections']} pairs of non-adjacent triangles of the result intersect "
                         f"(inside a piece, or between pieces not united)")

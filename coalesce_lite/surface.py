@@ -10,6 +10,9 @@ everything closer than ``tau`` to it, so this module provides three things:
 * :func:`segmentation_boundary` - the boundary edges as ``(E, 2, 3)`` segments;
 * :func:`boundary_distance` - the exact Euclidean distance from points to the
   nearest of those segments.
+
+Mesh connectivity (welding, edges and their faces) comes from
+:mod:`coalesce_lite.topology`; :func:`weld_vertices` is that module's, kept here too.
 """
 from __future__ import annotations
 
@@ -20,6 +23,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from ._checks import check_mesh, check_points, check_seed
+from .topology import MeshTopology, weld_vertices
 
 #: Up to this many segments, :func:`boundary_distance` simply tries them all.
 BRUTE_FORCE_SEGMENTS = 384
@@ -118,48 +122,6 @@ def sample_surface(mesh, face_labels, n: int = 16384, seed: int = 0) -> SurfaceS
                           face_index=face.astype(np.int64))
 
 
-def weld_vertices(vertices: np.ndarray, faces: np.ndarray):
-    """Merge vertices with identical coordinates.
-
-    Returns
-    -------
-    unique_vertices : (V', 3) float64
-    welded_faces : (F, 3) int64
-        ``faces`` re-indexed into ``unique_vertices`` (same order and winding).
-    inverse : (V,) int64
-        ``unique_vertices[inverse[i]] == vertices[i]``.
-    """
-    vertices = np.asarray(vertices, dtype=np.float64)
-    unique, inverse = np.unique(vertices, axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1).astype(np.int64)
-    return unique, inverse[np.asarray(faces, dtype=np.int64)], inverse
-
-
-def _edge_faces(faces: np.ndarray, return_order: bool = False):
-    """Unique undirected edges and, per directed half-edge, its edge id.
-
-    Returns ``edges (E, 2)`` (sorted vertex pairs, sorted rows) and ``edge_of
-    (F, 3)`` where ``edge_of[f, k]`` is the edge from ``faces[f, k]`` to
-    ``faces[f, (k+1)%3]``.  With ``return_order`` also the half-edge ids
-    ``3 f + k`` sorted by edge id (one argsort does everything).
-    """
-    faces = np.asarray(faces, dtype=np.int64)
-    nxt = np.roll(faces, -1, axis=1)
-    n = int(faces.max()) + 1 if faces.size else 1
-    key = (np.minimum(faces, nxt) * n + np.maximum(faces, nxt)).reshape(-1)
-    order = np.argsort(key)
-    skey = key[order]
-    new = np.ones(len(skey), dtype=bool)
-    new[1:] = skey[1:] != skey[:-1]
-    ukey = skey[new]
-    inverse = np.empty(len(key), dtype=np.int64)
-    inverse[order] = np.cumsum(new) - 1
-    edges = np.stack([ukey // n, ukey % n], axis=1)
-    if return_order:
-        return edges, inverse.reshape(len(faces), 3), order
-    return edges, inverse.reshape(len(faces), 3)
-
-
 def segmentation_boundary(mesh, face_labels) -> np.ndarray:
     """Mesh edges shared by faces of different part labels, as segments.
 
@@ -190,14 +152,9 @@ def segmentation_boundary(mesh, face_labels) -> np.ndarray:
     mesh = check_mesh(mesh)
     labels = _labels_for(mesh, face_labels)
     verts, faces, _ = weld_vertices(mesh.vertices, mesh.faces)
-    edges, edge_of = _edge_faces(faces)
-    flat_edge = edge_of.reshape(-1)
-    flat_label = np.repeat(labels, 3)
-    lo = np.full(len(edges), np.iinfo(np.int64).max)
-    hi = np.full(len(edges), np.iinfo(np.int64).min)
-    np.minimum.at(lo, flat_edge, flat_label)
-    np.maximum.at(hi, flat_edge, flat_label)
-    chosen = edges[lo != hi]
+    topo = MeshTopology.of(verts, faces)       # welded, degenerate faces kept (they carry labels)
+    lo, hi = topo.edge_value_range(labels)
+    chosen = topo.edges[lo != hi]
     return verts[chosen].reshape(-1, 2, 3)
 
 

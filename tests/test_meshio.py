@@ -447,3 +447,41 @@ def test_load_mesh_errors_are_mesh_file_errors(tmp_path):
     with pytest.raises(MeshFileError, match="no such file"):
         load_mesh(tmp_path / "missing.obj")
     assert "segment" in PLY_LABEL_PROPERTIES
+
+
+@pytest.mark.parametrize("ext", ["obj", "ply"])
+def test_save_labeled_mesh_round_trips(tmp_path, ext):
+    from coalesce_lite.meshio import save_labeled_mesh
+    s = data_gen.generate("chair", 4)
+    # shuffle the faces so that the OBJ's grouping has to regroup them
+    order = np.random.default_rng(0).permutation(len(s.mesh.faces))
+    mesh = trimesh.Trimesh(s.mesh.vertices, s.mesh.faces[order], process=False)
+    labels = s.face_labels[order]
+    path = save_labeled_mesh(mesh, labels, s.part_names, tmp_path / f"chair.{ext}")
+    back = load_labeled_mesh(path, part_names=list(s.part_names) if ext == "ply" else None)
+    assert back.part_names == list(s.part_names)
+    got = {tuple(sorted(f)): int(l) for f, l in zip(back.mesh.faces.tolist(), back.face_labels)}
+    want = {tuple(sorted(f)): int(l) for f, l in zip(mesh.faces.tolist(), labels)}
+    assert got == want
+    assert np.array_equal(back.mesh.vertices, mesh.vertices)
+    if ext == "ply":                                   # PLY keeps the face order
+        assert np.array_equal(back.mesh.faces, mesh.faces)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(path="chair.stl"), "written as .obj or .ply"),
+    (dict(labels=np.zeros(3, int)), "face_labels must be"),
+    (dict(labels="max"), "face_labels must be"),
+    (dict(names=["back", "back", "leg", "arm"]), "distinct non-empty"),
+    (dict(names=["a back", "seat", "leg", "arm"]), "without spaces"),
+])
+def test_save_labeled_mesh_refuses_bad_input(tmp_path, kwargs, message):
+    from coalesce_lite.meshio import save_labeled_mesh
+    s = data_gen.generate("chair", 4)
+    labels = kwargs.get("labels", s.face_labels)
+    if isinstance(labels, str):
+        labels = np.full(len(s.mesh.faces), len(s.part_names))
+    path = tmp_path / kwargs.get("path", "chair.obj")
+    with pytest.raises(ValueError, match=message):
+        save_labeled_mesh(s.mesh, labels, kwargs.get("names", s.part_names), path)
+    assert not path.exists()
