@@ -30,7 +30,7 @@ import torch
 
 import data_gen
 from coalesce_lite import erode
-from coalesce_lite.assembly import STAGES, assemble
+from coalesce_lite.assembly import ASSEMBLY_STAGES, assemble
 from coalesce_lite.pretrained import load_pretrained
 
 
@@ -49,9 +49,9 @@ def main(argv=None):
     print(f"torch {torch.__version__}, 1 thread, {platform.processor() or platform.machine()}; "
           f"align={not args.no_align}, tto_rounds={args.tto_rounds}, resolution={args.resolution}; "
           f"load average {os.getloadavg()[0]:.2f}\n")
-    header = ["category", "seed"] + list(STAGES) + ["total", "watertight", "warnings"]
+    header = ["category", "seed"] + list(ASSEMBLY_STAGES) + ["total", "watertight", "warnings"]
     print("| " + " | ".join(header) + " |")
-    print("|" + "---|" * 2 + "---:|" * (len(STAGES) + 1) + "---|---:|")
+    print("|" + "---|" * 2 + "---:|" * (len(ASSEMBLY_STAGES) + 1) + "---|---:|")
     rows = []
     for category in args.categories:
         nets = (load_pretrained("alignment", category)[0], load_pretrained("joints", category)[0])
@@ -60,11 +60,11 @@ def main(argv=None):
             parts = erode(shape.mesh, shape.face_labels, shape.part_names)
             result = assemble(parts, category, model=nets, align=not args.no_align,
                               tto_rounds=args.tto_rounds, resolution=args.resolution)
-            row = {"category": category, "seed": seed, **{k: result.timings[k] for k in STAGES},
+            row = {"category": category, "seed": seed, **{k: result.timings[k] for k in ASSEMBLY_STAGES},
                    "total": result.timings["total"], "watertight": bool(result.mesh.is_watertight),
                    "warnings": len(result.warnings)}
             rows.append(row)
-            cells = [category, str(seed)] + [f"{row[k]:.2f}" for k in list(STAGES) + ["total"]] \
+            cells = [category, str(seed)] + [f"{row[k]:.2f}" for k in list(ASSEMBLY_STAGES) + ["total"]] \
                 + ["yes" if row["watertight"] else "no", str(row["warnings"])]
             print("| " + " | ".join(cells) + " |", flush=True)
 
@@ -74,7 +74,7 @@ def main(argv=None):
     for category in args.categories:
         mine = [r for r in rows if r["category"] == category]
         total = np.array([r["total"] for r in mine])
-        means = {k: float(np.mean([r[k] for r in mine])) for k in STAGES}
+        means = {k: float(np.mean([r[k] for r in mine])) for k in ASSEMBLY_STAGES}
         slowest = max(means, key=means.get)
         closed = sum(r["watertight"] for r in mine)
         print(f"| {category} | {len(mine)} | {total.mean():.2f} | {np.median(total):.2f} | {total.max():.2f} | "

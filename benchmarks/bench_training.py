@@ -91,7 +91,7 @@ def run(data, epochs: int, batch_joints: int, batch_alignment: int, cached: bool
     for net, timer in timers.items():
         for column, clock in ((1, "cpu"), (2, "wall")):
             for stage, r in _rates(timer.rows, steps[net], column).items():
-                rates[net, T.STAGES[stage] if net == "joints" else "-", clock] = r
+                rates[net, T.TRAINING_STAGES[stage] if net == "joints" else "-", clock] = r
     losses = ([[r[k] for k in ("train_loss", "train_mse", "train_match", "test_loss")]
                for r in joints.history],
               [[r["train_loss"], r["test_loss"]] for r in alignment.history])
@@ -132,7 +132,7 @@ def main(argv=None) -> None:
     print("| network | stage | steps/epoch | uncached first | uncached later | cached first "
           "| cached later | speed-up later | speed-up later, wall |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
-    for key in [("joints", s) for s in T.STAGES] + [("alignment", "-")]:
+    for key in [("joints", s) for s in T.TRAINING_STAGES] + [("alignment", "-")]:
         (u0, u1), (c0, c1) = results[False]["rates"][key + ("cpu",)], results[True]["rates"][key + ("cpu",)]
         wall = results[True]["rates"][key + ("wall",)][1] / results[False]["rates"][key + ("wall",)][1]
         print(f"| {key[0]} | {key[1]} | {results[True]['steps'][key[0]]} | {u0:.2f} | {u1:.2f} "

@@ -78,8 +78,9 @@ from .settings import LITE_TTO, N_LOCAL, N_POINTS
 from .erosion import boundary_loops
 from .surface import boundary_distance
 
-__all__ = ["Assembly", "assemble", "tto_settings", "part_points", "part_clouds", "parts_from", "loop_gaps",
-           "loop_distances", "N_POINTS", "N_LOCAL", "MAX_COORDINATE", "TTO_DEFAULTS"]
+__all__ = ["Assembly", "assemble", "tto_settings", "ASSEMBLY_STAGES", "STAGES", "part_points", "part_clouds",
+           "parts_from", "loop_gaps", "loop_distances", "N_POINTS", "N_LOCAL", "MAX_COORDINATE",
+           "TTO_DEFAULTS"]
 
 # N_POINTS (points per part fed to the networks) and N_LOCAL (the local-branch prefix, nearest the
 # joint) come from coalesce_lite.settings; loop_gaps and loop_distances from coalesce_lite.metrics.

@@ -98,8 +98,8 @@ def _parser() -> argparse.ArgumentParser:
     train.add_argument("--seed", type=int, default=0, help="(default: %(default)s)")
     train.add_argument("--device", default="cpu", help="torch device (default: %(default)s)")
     train.add_argument("--threads", type=int, default=1,
-                       help="torch CPU threads (default: %(default)s; on a shared 2-core machine "
-                            "two threads were measured 2-30x slower than one)")
+                       help="torch CPU threads (default: %(default)s; on a machine shared with "
+                            "other jobs one thread is often faster than two)")
 
     ev = sub.add_parser("evaluate", help="measure the networks, or the whole method, on held-out shapes",
                         description="With a kind: measure one trained network on a dataset's test "

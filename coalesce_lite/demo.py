@@ -36,7 +36,7 @@ from data_gen.io import atomic_write
 
 from ._checks import check_seed, check_tau
 
-__all__ = ["run_demo", "STAGES", "MIXES"]
+__all__ = ["run_demo", "DEMO_STAGES", "STAGES", "MIXES"]
 
 GALLERY_PANEL = (320, 320)  # pixels per gallery panel
 ASSEMBLY_PANEL = (300, 300)  # pixels per assembly.png panel
@@ -132,7 +132,7 @@ def _stage_erode(item: DemoShape, out: Path, options: dict) -> None:
 
 
 #: The demo's stages in order: (name, function, gallery-row label).
-STAGES = [
+DEMO_STAGES = STAGES = [
     ("shape", _stage_shape, "labelled shapes"),
     ("erode", _stage_erode, "eroded parts and boundary loops"),
 ]

@@ -46,10 +46,9 @@ the surface a far smaller one. Two savings, both exact in the usual case:
    voxels, 0.031 at 128^3) lying between the coarse nodes and edges, whose
    field stays farther than ``band`` from the level at the coarse nodes - is
    missed (``tests/test_extraction.py`` shows one). ``coarse=1`` is dense
-   evaluation of the same grid. Measured with the shipped networks at 128^3
-   on 5 test chairs and 5 test mugs: the same triangles as dense every time,
-   with 8-14x fewer decoder evaluations than the dense region and 55-146x
-   fewer than the whole grid (``benchmarks/bench_extraction.py``).
+   evaluation of the same grid. How many decoder evaluations it saves, and that
+   it gave the same triangles as dense evaluation on the test shapes, is in
+   ``benchmarks/README.md`` (``bench_extraction.py``).
 
 :func:`extract_surface` runs marching cubes on the result (outward normals,
 positive volume), :func:`network_field` wraps a :class:`JointSynthesisNet`

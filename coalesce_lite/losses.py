@@ -186,8 +186,8 @@ def emd(a, b, reduction: str = "mean") -> torch.Tensor:
     Parameters
     ----------
     a, b : (B, N, 3) float tensors
-        Point sets of the same size N (about 0.3 s per item for N = 2048 on
-        this machine's CPU).
+        Point sets of the same size N (an exact assignment per item: seconds for a
+        batch of 2048-point sets).
     reduction : {"mean", "none"}
         ``"mean"``: a scalar, the mean over the batch; ``"none"``: (B,) values.
 

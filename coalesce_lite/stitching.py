@@ -553,9 +553,7 @@ def match_loops(parts, joint_mesh, *, min_length: int = 7, starts: int = 4,
         if not isinstance(mesh, trimesh.Trimesh):
             raise ValueError(f"parts[{name!r}] must be a trimesh.Trimesh, got {type(mesh).__name__}")
         check_mesh(mesh, f"parts[{name!r}]")
-    if isinstance(min_length, (bool, np.bool_)) or not isinstance(min_length, (int, np.integer)) \
-            or min_length < 0:
-        raise ValueError(f"min_length must be a non-negative integer, got {min_length!r}")
+    min_length = check_positive_int(min_length, "min_length", minimum=0)
     starts = check_positive_int(starts, "starts")
     max_distance = check_positive_float(max_distance, "max_distance")
     joint = _graph(joint_mesh)
@@ -1174,8 +1172,8 @@ def intersecting_pairs(mesh) -> np.ndarray:
     Broad phase: the triangles' axis-aligned boxes, paired through a KD-tree on their centres
     (:func:`_box_pairs`); narrow phase: a vectorised separating-axis test in float64
     (:func:`_triangles_intersect`), exact up to rounding relative to the triangles' size.
-    Measured on this 2-core machine with two other jobs running: 0.1-0.9 s on the 15 stitched
-    held-out shapes (12 000-49 000 faces), 1.8 s on 40 000 faces with a cap fan of 2 151 slivers.
+    A stitched chair (tens of thousands of faces) takes under two seconds
+    (``benchmarks/README.md``, ``bench_assembly.py``).
 
     Parameters
     ----------

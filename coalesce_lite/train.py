@@ -79,7 +79,7 @@ from .training_data import N_TARGET, REPEAT_BARS, AlignmentData, JointData, open
 
 __all__ = ["train_alignment", "train_joints", "TrainResult", "alignment_loss",
            "reconstruction_loss", "mean_transform", "make_point_decoder", "pretrain_lr",
-           "query_count", "full_lr", "DEFAULT_ALIGNMENT_EPOCHS", "DEFAULT_JOINT_EPOCHS", "STAGES",
+           "query_count", "full_lr", "DEFAULT_ALIGNMENT_EPOCHS", "DEFAULT_JOINT_EPOCHS", "TRAINING_STAGES", "STAGES",
            "INDEX_CACHE_BYTES"]
 
 #: Alignment epochs by default (paper: 200); 14.9 min for 800 chairs here (pretrained/README.md).
@@ -87,7 +87,8 @@ DEFAULT_ALIGNMENT_EPOCHS = 20
 #: (pretrain, mse, full) epochs by default (paper: 100, 80, 80): the shipped networks' first run,
 #: 40 min for 800 chairs and 50 min for 2000 mugs here, on a shared machine (pretrained/README.md).
 DEFAULT_JOINT_EPOCHS = (1, 2, 10)
-STAGES = ("pretrain", "mse", "full")
+#: The three training stages of the joint network, in order (paper 3.2 and supplement).
+TRAINING_STAGES = STAGES = ("pretrain", "mse", "full")
 PRETRAIN_LR, PRETRAIN_LR_MIN = 1e-3, 1.25e-4
 DECODER_LR = 1e-3                  # stage ii, the decoder alone
 FULL_LR, FULL_LR_MIN = 3e-4, 1e-4  # stage iii, everything: 3e-4, then 1e-4 for its last quarter
@@ -542,8 +543,8 @@ def reconstruction_loss(a, b) -> torch.Tensor:
     nearest-neighbour distance both ways, summed, averaged over the batch):
     the nearest neighbours are found without gradient by
     :class:`scipy.spatial.cKDTree`, then the squared distances to them are
-    computed in torch. For stage-i batches (about 24 pairs of 2048-point
-    clouds) this takes 0.08 s instead of 1.5 s on this CPU.
+    computed in torch: for stage-i batches (about 24 pairs of 2048-point
+    clouds) far cheaper than a full distance matrix with its gradient.
 
     Parameters
     ----------

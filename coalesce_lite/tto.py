@@ -385,8 +385,8 @@ class TTOResult:
 class _Adam:
     """Adam without weight decay, the update of ``torch.optim.Adam`` written out.
 
-    The first ``torch.optim.Adam`` of a process imports ``torch._dynamo``, 1.6 to
-    2.3 s on this machine: most of a short assembly run from the command line.
+    The first ``torch.optim.Adam`` of a process imports ``torch._dynamo``, which takes
+    seconds: most of a short assembly run from the command line.
     ``tests/test_tto.py`` checks this class against ``torch.optim.Adam`` step by step.
     """
 

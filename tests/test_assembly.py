@@ -11,7 +11,7 @@ from scipy.spatial import cKDTree
 
 import data_gen
 from coalesce_lite import boundary_loops, erode
-from coalesce_lite.assembly import STAGES, assemble, part_points
+from coalesce_lite.assembly import ASSEMBLY_STAGES, assemble, part_points
 from coalesce_lite.pretrained import load_pretrained
 
 SMALL = dict(resolution=64, tto_rounds=2)
@@ -73,9 +73,9 @@ def test_own_parts_unaligned(own_mug, mug4):
     assert len(result.joint_mesh.faces) > 0
     assert set(result.stages) == {"aligned", "raw_joint", "optimized_joint", "stitched"}
     assert result.stages["stitched"] is result.mesh
-    assert set(result.timings) == set(STAGES) | {"total"}
+    assert set(result.timings) == set(ASSEMBLY_STAGES) | {"total"}
     assert all(v >= 0 for v in result.timings.values())
-    assert result.timings["total"] >= sum(result.timings[s] for s in STAGES) - 1e-6
+    assert result.timings["total"] >= sum(result.timings[s] for s in ASSEMBLY_STAGES) - 1e-6
     assert any("alignment skipped" in w for w in result.warnings)
     # same input and seed: the same output, bit for bit
     assert np.array_equal(result.mesh.vertices, again.mesh.vertices)

@@ -9,7 +9,7 @@ from PIL import Image
 import data_gen
 from coalesce_lite import viz
 from coalesce_lite.cli import main
-from coalesce_lite.assembly import STAGES
+from coalesce_lite.assembly import ASSEMBLY_STAGES
 from coalesce_lite.demo import run_demo
 
 
@@ -51,7 +51,7 @@ def test_cli_demo_assembles_mixes(cli_out):
         assert a["files"] == [f"meshes/assembled_{a['category']}.ply", f"meshes/assembled_{a['category']}.glb"]
         mesh = trimesh.load(out / a["files"][0], process=False)
         assert len(mesh.faces) == a["faces"] > 5000
-        assert set(a["timings"]) == set(STAGES) | {"total"}
+        assert set(a["timings"]) == set(ASSEMBLY_STAGES) | {"total"}
         assert a["timings"]["total"] >= a["timings"]["tto"] > 0
         assert len(set(a["sources"].values())) == len(a["sources"])     # parts of different objects
     mug = index["assemblies"][1]

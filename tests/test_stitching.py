@@ -183,7 +183,7 @@ def test_bad_input_raises_naming_the_problem(case):
         match_loop(v, n, joint, starts=0)
     with pytest.raises(ValueError, match="max_distance must be a positive number"):
         match_loops(parts, joint, max_distance=-1)
-    with pytest.raises(ValueError, match="min_length must be a non-negative integer"):
+    with pytest.raises(ValueError, match="min_length must be an integer >= 0"):
         match_loops(parts, joint, min_length=2.5)
     assert isinstance(match_loop(v, n, joint), LoopMatch)
 

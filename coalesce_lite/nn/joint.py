@@ -665,7 +665,8 @@ class JointSynthesisNet(nn.Module):
         mugs): L_mse 0.148 against 0.165, joint-volume IoU 0.72 against 0.61.
     decoder : {"imnet", "local"}, default "imnet"
         ``"imnet"``: the paper's :class:`IMNetDecoder` on ``[q, z]``.
-        ``"local"`` (beyond the paper; untrained, no quality measured yet): the
+        ``"local"`` (beyond the paper; its comparison with IM-NET is in
+        ``coalesce_lite/pretrained/README.md``): the
         :class:`LocalDecoder`, which also sees a feature of the nearest first-level
         centres of every present part's encoder C (``LOCAL_DECODER`` sizes).
         Its ``z`` carries those centres (in the network's frame) and their
