@@ -33,6 +33,7 @@ lightfield : the light field descriptor (Chen et al. 2003)
 evaluation : the paper's protocols on held-out shapes (``coalesce-lite evaluate --protocol``)
 baselines  : the trained and untrained baselines of the tables
 recovery   : does test-time optimisation put a displaced part back?
+course     : the student edition of the notebooks (``coalesce-lite student-edition``)
 
 Layers
 ------
@@ -66,5 +67,5 @@ LAYERS = (
     ("assembly", ("assembly",)),
     ("evaluation", ("network_metrics", "evaluation", "baselines", "recovery", "meshio", "viz",
                     "demo")),
-    ("interface", ("cli",)),
+    ("interface", ("course", "cli")),
 )

@@ -9,6 +9,7 @@
     coalesce-lite evaluate --category chair|mug --protocol gt|sine|jitter|mixed [--count N]
                            [--family F] [--no-baselines]
     coalesce-lite export CHECKPOINT [--out PATH]
+    coalesce-lite student-edition [OUT]
     coalesce-lite assemble seat=a.obj back=b.ply leg=c.stl --category chair -o out.glb [--png out.png]
     coalesce-lite assemble seat=chair_a.obj#seat leg=chair_b.ply#leg --category chair -o out.obj
     coalesce-lite assemble --from chair_a.obj --category chair -o out.obj
@@ -140,6 +141,14 @@ def _parser() -> argparse.ArgumentParser:
                                     "under the name load_pretrained looks for.")
     ex.add_argument("checkpoint")
     ex.add_argument("--out", default=None, help="destination (default: the shipped file)")
+
+    se = sub.add_parser("student-edition", help="write the notebooks without their solutions, for a class",
+                        description="Copy the course notebooks without the solution cells and without the "
+                                    "stored outputs of the exercise cells (coalesce_lite.course). Put the "
+                                    "folder next to notebooks/ (the default): notebook 09 reads ../results.")
+    se.add_argument("out", nargs="?", default="student", help="output folder (default: %(default)s)")
+    se.add_argument("--notebooks", default="notebooks", help="the course notebooks (default: %(default)s)")
+    se.add_argument("--overwrite", action="store_true", help="replace notebooks the folder already holds")
 
     asm = sub.add_parser("assemble", help="assemble eroded parts into one mesh with the shipped networks",
                          description="Place the parts with the alignment network, synthesise the "
@@ -427,6 +436,10 @@ def main(argv=None) -> int:
         elif args.command == "export":
             from .pretrained import export_pretrained
             print(f"wrote {export_pretrained(args.checkpoint, args.out)}")
+        elif args.command == "student-edition":
+            from .course import student_edition
+            written = student_edition(args.notebooks, args.out, overwrite=args.overwrite)
+            print(f"wrote {len(written)} notebooks without solutions to {args.out}/")
     except ValueError as err:
         print(f"coalesce-lite: error: {err}", file=sys.stderr)
         return 2
