@@ -513,7 +513,7 @@ def test_time_optimize(net, points, normals, present, *, rounds: int = ROUNDS,
         flags = [p.requires_grad for p in model.parameters()]
         for p in model.parameters():
             p.requires_grad_(False)
-        decoder_params = list(model.decoder.parameters())
+        decoder_params = model.field_parameters()   # IM-NET: the whole decoder
 
         P = x.shape[1]
         w = pres[0].to(x.dtype)

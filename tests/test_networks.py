@@ -479,8 +479,9 @@ def test_local_decoder_gradients_reach_every_weight_and_the_points(mugs):
 
 
 def test_local_decoder_through_tto_and_the_field(mugs):
-    """Test-time optimisation moves the parts (their centres ride in z) and a copy of the whole
-    local decoder; the extraction field decodes the result through the same calls."""
+    """Test-time optimisation moves the parts (their centres ride in z) and the IM-NET layers of a
+    copy of the local decoder (its local-feature network stays fixed); the extraction field decodes
+    the result through the same calls."""
     from coalesce_lite import tto
     from coalesce_lite.extraction import network_field
     net = JointSynthesisNet("mug", decoder="local", seed=0)
@@ -492,7 +493,8 @@ def test_local_decoder_through_tto_and_the_field(mugs):
     assert r.z.shape == (1, net.z_dim)
     assert not np.allclose(r.translation, 0) and not np.allclose(r.scale, 1)
     assert all(torch.equal(v, net.state_dict()[k]) for k, v in before.items())     # input untouched
-    assert not torch.equal(r.model.decoder.message.weight, net.decoder.message.weight)
+    assert torch.equal(r.model.decoder.message.weight, net.decoder.message.weight)
+    assert not torch.equal(r.model.decoder.hidden[0].weight, net.decoder.hidden[0].weight)
     field = network_field(r.model, r.points, r.normals, r.present, chunk=100)
     values = field(d["sample_points"][:250])
     assert values.shape == (250,) and np.isfinite(values).all()
@@ -518,3 +520,12 @@ def test_a_network_for_parts_no_table_lists():
         JointSynthesisNet(("top", "top"), category="table")
     with pytest.raises(ValueError, match="disagree"):
         JointSynthesisNet("mug", category="chair")
+
+
+def test_field_parameters_are_what_tto_adapts():
+    imnet = JointSynthesisNet("mug", seed=0)
+    assert [id(p) for p in imnet.field_parameters()] == [id(p) for p in imnet.decoder.parameters()]
+    local = JointSynthesisNet("mug", decoder="local", seed=0)
+    ids = {id(p) for p in local.field_parameters()}
+    assert ids == {id(p) for p in [*local.decoder.hidden.parameters(), *local.decoder.out.parameters()]}
+    assert not ids & {id(p) for p in local.decoder.point_in.parameters()}

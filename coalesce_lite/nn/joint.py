@@ -889,6 +889,18 @@ class JointSynthesisNet(nn.Module):
             queries = queries - code.origin[:, None, :]
         return code.codes, queries, code.centres, code.features, code.present
 
+    def field_parameters(self) -> list:
+        """The decoder weights that test-time optimisation adapts (paper 3.3: "the decoder").
+
+        IM-NET: every decoder weight. Local decoder: the IM-NET layers only; the network that
+        computes the local features from the part points stays fixed, like the encoders, so
+        that a decoder step does not differentiate through the neighbour search's messages
+        (the local features are constants of that step).
+        """
+        if isinstance(self.decoder, LocalDecoder):
+            return [*self.decoder.hidden.parameters(), *self.decoder.out.parameters()]
+        return list(self.decoder.parameters())
+
     def decode(self, z, queries, *, chunk: int = 4096) -> torch.Tensor:
         """Occupancy (B, Q) (about [0, 1]) at queries (B, Q, 3) in the object frame.
 
