@@ -6,7 +6,8 @@ design family asked for, the held-out shapes (seeds 4, 9, 14, ...) go through
 placement, so only the joint network differs) with the shipped alignment network. Per
 network and family the script prints: shapes in one piece, shapes joined by seams, mean
 pieces, the raw joint's mean loop reach per part label, and the mean stitched Chamfer
-distance (x 10^3) to the ground truth; ``--json FILE`` writes every shape's row too.
+distance (x 10^3) to the ground truth (16384 surface samples per mesh, as in ``results/``);
+``--json FILE`` writes every shape's row too.
 
 Run from the repository root, with the virtual environment active::
 
@@ -32,6 +33,7 @@ from coalesce_lite.checkpoint import load_checkpoint
 from coalesce_lite.evaluation import connection, held_out_seeds, protocol_input
 from coalesce_lite.metrics import chamfer_distance
 from coalesce_lite.pretrained import load_pretrained
+from coalesce_lite.settings import N_CHAMFER_TABLES
 
 
 def _network(spec: str, category: str):
@@ -58,7 +60,7 @@ def measure(category: str, family: str, joint, count: int, seed: int = 0) -> lis
                      "joined": bool(conn["joined"]), "seconds": seconds,
                      "self_intersections": int(result.stitch.stats.get("self_intersections", -1))
                      if result.stitch is not None else -1,
-                     "chamfer_x1e3": 1e3 * chamfer_distance(result.mesh, inp.ground_truth),
+                     "chamfer_x1e3": 1e3 * chamfer_distance(result.mesh, inp.ground_truth, N_CHAMFER_TABLES),
                      **{k: float(v) for k, v in conn.items() if k.startswith("reach")}})
     return rows
 
