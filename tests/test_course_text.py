@@ -53,3 +53,21 @@ def test_readme_text_has_no_history_words():
 
 def test_there_are_notebooks_to_check():
     assert len(NOTEBOOKS) >= 10
+
+
+AUTHORS_CODE = re.compile(r"authors'?\s+(public\s+)?(research\s+)?(code|implementation|setup|repository)", re.IGNORECASE)
+
+
+def test_the_check_for_sources_finds_an_unsourced_claim():
+    assert AUTHORS_CODE.search("as in the authors' code.")
+    assert AUTHORS_CODE.search("the authors' public\ncode multiplies")
+    assert not AUTHORS_CODE.search("the paper's authors repeat bar-back chairs")
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+def test_claims_about_the_authors_code_cite_their_repository(path):
+    cells = json.loads(path.read_text())["cells"]
+    unsourced = [i for i, cell in enumerate(cells) if cell["cell_type"] == "markdown"
+                 and AUTHORS_CODE.search("".join(cell["source"]))
+                 and "kangxue/COALESCE" not in "".join(cell["source"])]
+    assert unsourced == [], f"{path.name}: cells {unsourced} speak of the authors' code without citing kangxue/COALESCE"
