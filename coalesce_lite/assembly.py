@@ -71,7 +71,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
-from ._checks import check_positive_int, check_seed
+from ._checks import check_device, check_positive_int, check_seed
 from .metrics import loop_distances, loop_gaps
 from .nn import check_network
 from .settings import LITE_TTO, N_LOCAL, N_POINTS
@@ -451,10 +451,7 @@ def assemble(parts, category, *, model=None, align: bool = True, tto_rounds: int
         tto_kwargs = tto_settings(tto_options)
         resolution = check_positive_int(resolution, "resolution", minimum=2)
         seed = check_seed(seed)
-        try:
-            device = torch.device(device)
-        except (TypeError, RuntimeError):
-            raise ValueError(f"device must name a torch device, got {device!r}") from None
+        device = check_device(device)
         alignment, joints = _check_model(model, category)
         warnings = []
         lap("check")
