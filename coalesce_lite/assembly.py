@@ -356,7 +356,7 @@ def parts_from(category: str, sources) -> dict:
 
 # ----------------------------------------------------------------------------- the pipeline
 
-_TTO_OPTIONS = ("lr_transform", "lr_decoder", "betas", "lam", "n", "schedule")
+_TTO_OPTIONS = ("lr_transform", "lr_decoder", "betas", "lam", "n", "schedule", "patience", "tol")
 #: The TTO step sizes ``assemble`` uses unless told otherwise: a tenth of the paper's for the
 #: transforms (0.002) and 0.3 of its 1e-4 for the decoder. Chosen on *training* shapes by
 #: ``benchmarks/tto_validation.py`` (lowest mean stitched Chamfer distance over 4 chairs and 4 mugs

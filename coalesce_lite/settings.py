@@ -127,6 +127,10 @@ class TTOSettings:
         Size of N(J).
     schedule : {"constant", "cosine"}
         Step sizes over the rounds.
+    patience : int or None
+        Stop once the objective stalls for this many rounds (None: every round, the paper).
+    tol : float
+        The relative fall that counts as progress for ``patience``.
     """
 
     rounds: int = 25
@@ -136,6 +140,8 @@ class TTOSettings:
     lam: float = LAMBDA
     n: int = N_MATCH
     schedule: str = "constant"
+    patience: int | None = None
+    tol: float = 1e-3
 
     def options(self) -> dict:
         """The keyword arguments of ``test_time_optimize`` (all but ``rounds``)."""

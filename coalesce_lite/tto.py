@@ -416,6 +416,20 @@ class _Adam:
             p.addcdiv_(m, denom, value=-self.lr / c1)
 
 
+def _stalled(history: list, patience: int, tol: float) -> bool:
+    """True when the last ``patience`` rounds' objectives came no lower than ``(1 - tol)`` x the best before.
+
+    >>> h = [{"objective": v} for v in (1.0, 0.9, 0.8, 0.8, 0.8, 0.8)]
+    >>> _stalled(h, 1, 1e-3), _stalled(h, 2, 1e-3), _stalled(h[:4], 2, 1e-3)
+    (True, False, False)
+    """
+    values = [h["objective"] for h in history]
+    if len(values) <= 2 * patience:
+        return False
+    before, recent = min(values[:-2 * patience]), min(values[-2 * patience:])
+    return recent > (1.0 - tol) * before
+
+
 def _lr_factor(schedule: str, k: int, rounds: int) -> float:
     """Step-size factor of round ``k`` of ``rounds``: 1 (``"constant"``) or a cosine from 1 to near 0.
 
@@ -436,8 +450,8 @@ def _place(points, centers, scale, translation):
 def test_time_optimize(net, points, normals, present, *, rounds: int = ROUNDS,
                        lr_transform: float = LR_TRANSFORM, lr_decoder: float = LR_DECODER,
                        betas=BETAS, lam: float = LAMBDA, n: int = N_MATCH, seed: int = 0,
-                       schedule: str = "constant", category=None, device="cpu",
-                       progress: bool = False) -> TTOResult:
+                       schedule: str = "constant", patience=None, tol: float = 1e-3, category=None,
+                       device="cpu", progress: bool = False) -> TTOResult:
     """Alternate Adam on the part transforms and on the decoder weights (paper 3.3).
 
     Step ``2k`` (phase "transform") moves the per-part scales and translations
@@ -469,6 +483,14 @@ def test_time_optimize(net, points, normals, present, *, rounds: int = ROUNDS,
     n : int, default 1024, size of N(J)
     seed : int
         Seeds torch's RNG inside the call (nothing here draws from it; kept for safety).
+    schedule : {"constant", "cosine"}, default "constant"
+        Step sizes over the rounds: the paper's constant ones, or a cosine decay to near 0.
+    patience : int >= 1, optional
+        Stop early, after a decoder step, once the objective of the last ``patience`` rounds
+        has come no lower than ``(1 - tol)`` times its best before them (default: run every
+        round, as the paper does). ``history`` then has fewer than ``2 * rounds`` entries.
+    tol : float > 0, default 1e-3
+        The relative fall that counts as progress for ``patience``.
     category : str, optional
         When given, the network must be of this category.
     device : str or torch.device, default "cpu"
@@ -501,6 +523,9 @@ def test_time_optimize(net, points, normals, present, *, rounds: int = ROUNDS,
     seed = check_seed(seed)
     if schedule not in SCHEDULES:
         raise ValueError(f"schedule must be one of {list(SCHEDULES)}, got {schedule!r}")
+    if patience is not None:
+        patience = check_positive_int(patience, "patience (None: every round)")
+    tol = check_positive_float(tol, "tol")
     device = check_device(device)
     x, nrm, pres, present_np = _inputs(net, points, normals, present, category, device)
     part, point = _match_index(present_np, n, x.shape[2])
@@ -566,6 +591,8 @@ def test_time_optimize(net, points, normals, present, *, rounds: int = ROUNDS,
                                  "inputs produce non-finite values")
             history.append({"step": step, "round": step // 2, "phase": phase, "objective": value})
             bar.set_postfix(objective=f"{value:.4f}")
+            if patience is not None and phase == "decoder" and _stalled(history, patience, tol):
+                break                            # after a decoder step, like the end of the last round
 
         placed, z = placed.detach(), z.detach()       # the last decoder step's: transforms unchanged since
         with torch.no_grad():

@@ -258,3 +258,19 @@ def test_cosine_schedule_shrinks_the_steps_and_constant_is_the_default(shipped):
     # ... and the later, smaller steps move the parts less
     assert np.abs(cosine.translation).sum() < np.abs(plain.translation).sum()
     assert [round(tto._lr_factor("cosine", k, 4), 6) for k in range(4)] == [1.0, 0.853553, 0.5, 0.146447]
+
+
+def test_patience_stops_after_a_decoder_step_once_the_objective_stalls(shipped):
+    net, pp = shipped["mug"]
+    args = (net, pp.points, pp.normals, pp.present)
+    full = tto.test_time_optimize(*args, rounds=6)
+    # a fall of 90 % per round is never reached: stop as soon as there is a round to judge
+    quick = tto.test_time_optimize(*args, rounds=6, patience=1, tol=0.9)
+    assert len(quick.history) == 4 and quick.history[-1]["phase"] == "decoder"
+    assert [h["objective"] for h in quick.history] == [h["objective"] for h in full.history[:4]]
+    # no patience: every round, as before
+    assert len(tto.test_time_optimize(*args, rounds=6, patience=None).history) == 12
+    with pytest.raises(ValueError, match="patience"):
+        tto.test_time_optimize(*args, rounds=2, patience=0)
+    with pytest.raises(ValueError, match="tol must be a positive"):
+        tto.test_time_optimize(*args, rounds=2, patience=1, tol=0.0)
