@@ -41,7 +41,8 @@ pv.OFF_SCREEN = True
 
 __all__ = ["PART_COLORS", "JOINT_COLOR", "MESH_COLOR", "BACKGROUND", "CAMERAS", "SAMPLE_COLORS",
            "part_color", "render_shape", "render_parts", "render_assembly", "render_mesh",
-           "render_points", "render_samples", "show_grid", "save_png", "assembly_panels", "assembly_figure"]
+           "render_points", "render_samples", "show_grid", "save_png", "assembly_panels", "assembly_figure",
+           "network_inputs", "field_slice", "plot_field_slices", "crop_mesh", "joint_close_up", "box_camera"]
 
 #: RGB floats in [0, 1] for every part name of the course (ShapeNet-part names).
 #: A mug's ``body`` and an airplane's ``body`` share a colour.
@@ -727,3 +728,155 @@ def save_png(image_or_figure, path) -> Path:
         raise ValueError(f"cannot create folder {str(path.parent)!r}: {err}") from None
     atomic_write(path, write)
     return path
+
+
+# ----------------------------------------------------------------------------- inside a joint network
+
+def network_inputs(shape):
+    """The joint network's input for a labelled shape: its eroded part points (``erode_points``).
+
+    Parameters
+    ----------
+    shape : data_gen.LabeledShape
+
+    Returns
+    -------
+    points, normals : (1, P, N, 3) float tensors; present : (1, P) bool tensor
+    """
+    import torch
+
+    from .erosion import erode_points
+    pts = erode_points(shape.mesh, shape.face_labels, shape.part_names, seed=shape.seed)
+    return tuple(torch.as_tensor(a)[None] for a in (pts.points, pts.normals, pts.present))
+
+
+def field_slice(net, shape, axis: int, *, half: float = 0.3, res: int = 200) -> dict:
+    """A joint network's field on the plane through the joint centre perpendicular to ``axis``.
+
+    Parameters
+    ----------
+    net : JointSynthesisNet (joint frame: the last three numbers of the code are the joint centre)
+    shape : data_gen.LabeledShape, whose eroded parts are the input
+    axis : 0, 1 or 2
+    half : float, half the side of the square
+    res : int, samples per side
+
+    Returns
+    -------
+    dict
+        ``u``, ``v`` ((res,) coordinates of the image columns and rows), ``c`` (the centre in
+        those coordinates), ``field``, ``truth``, ``eroded`` ((res, res) arrays: the network's
+        occupancy, the true occupancy, what the eroded parts hold), ``labels`` (the axis names of
+        u and v) and ``plane`` (e.g. ``"x = 0.012"``).
+    """
+    import torch
+
+    from .metrics import eroded_occupancy
+    from .occupancy import contains
+
+    if axis not in (0, 1, 2):
+        raise ValueError(f"axis must be 0, 1 or 2, got {axis!r}")
+    with torch.no_grad():
+        code = net.encode(*network_inputs(shape))
+    c = code[0, -3:].numpy().astype(np.float64)
+    u_ax, v_ax = (2, 1) if axis == 0 else (0, 1) if axis == 2 else (0, 2)
+    u = c[u_ax] + np.linspace(-half, half, res)
+    v = c[v_ax] + np.linspace(-half, half, res)
+    U, V = np.meshgrid(u, v)                        # rows: v (vertical), columns: u (horizontal)
+    plane = np.zeros((U.size, 3))
+    plane[:, axis], plane[:, u_ax], plane[:, v_ax] = c[axis], U.ravel(), V.ravel()
+    with torch.no_grad():
+        field = net.decode(code, torch.as_tensor(plane, dtype=torch.float32)[None])[0].numpy().reshape(res, res)
+    truth = contains(shape.mesh, plane).reshape(res, res)
+    eroded = eroded_occupancy(shape.mesh, shape.face_labels, shape.part_names, plane,
+                              seed=shape.seed).reshape(res, res)
+    names = "xyz"
+    return dict(u=u, v=v, c=(c[u_ax], c[v_ax]), field=field, truth=truth, eroded=eroded,
+                labels=(names[u_ax], names[v_ax]), plane=f"{names[axis]} = {c[axis]:.3f}")
+
+
+def plot_field_slices(slices: dict, *, names: dict | None = None):
+    """One row per :func:`field_slice`: true occupancy, eroded parts, the field with its 0.5
+    contour, and the assembled occupancy (eroded OR f > 0.5) with the truth's outline in red.
+
+    Parameters
+    ----------
+    slices : dict of str to dict, e.g. ``{"mug": field_slice(...), "chair": ...}``
+    names : dict of str to str, optional, the row titles (default: the keys)
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    fig, axes = plt.subplots(len(slices), 4, figsize=(16, 4.2 * len(slices)), squeeze=False)
+    for row, (key, s) in zip(axes, slices.items()):
+        extent = (s["u"][0], s["u"][-1], s["v"][0], s["v"][-1])
+        grey = dict(origin="lower", extent=extent, cmap="Greys", vmin=0, vmax=1.6)
+        row[0].imshow(s["truth"], **grey)
+        row[0].set_title(f"{(names or {}).get(key, key)}, {s['plane']}: true occupancy")
+        row[1].imshow(s["eroded"], **grey)
+        row[1].set_title("eroded parts")
+        im = row[2].imshow(np.clip(s["field"], 0, 1), origin="lower", extent=extent, cmap="viridis", vmin=0, vmax=1)
+        row[2].contour(s["u"], s["v"], s["field"], levels=[0.5], colors="white", linewidths=1.2)
+        row[2].set_title("network field f, 0.5 contour")
+        fig.colorbar(im, ax=row[2], fraction=0.046, pad=0.03)
+        row[3].imshow((s["field"] > 0.5) | s["eroded"], **grey)
+        row[3].contour(s["u"], s["v"], s["truth"].astype(float), levels=[0.5], colors="red", linewidths=1.0)
+        row[3].set_title("assembled (eroded OR f > 0.5), truth red")
+        for ax in row:
+            ax.scatter(*s["c"], marker="*", s=160, color="gold", edgecolor="k", zorder=5)
+            ax.set_xlabel(s["labels"][0])
+            ax.set_ylabel(s["labels"][1])
+    fig.tight_layout()
+    return fig
+
+
+def crop_mesh(mesh, lo, hi) -> trimesh.Trimesh:
+    """The part of a triangle mesh inside the box ``[lo, hi]`` ((3,) each), triangles cut at its faces."""
+    v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    for axis in range(3):
+        for sign, bound in ((1.0, lo), (-1.0, hi)):
+            normal, origin = np.zeros(3), np.zeros(3)
+            normal[axis], origin[axis] = sign, bound[axis]
+            v, f = trimesh.intersections.slice_faces_plane(v, f, normal, origin)[:2]
+            if len(f) == 0:
+                return trimesh.Trimesh()
+    return trimesh.Trimesh(v, f, process=False)
+
+
+def joint_close_up(net, shape, half: float, n: int = 96):
+    """The 0.5 level set of a joint network's field in the cube of half side ``half`` around the joint centre.
+
+    Marching cubes on an ``n^3`` grid (no coarse-to-fine: a teaching picture).
+
+    Returns
+    -------
+    surface : trimesh.Trimesh, outward normals (empty when the field never crosses 0.5 there)
+    centre, lo, hi : (3,) float64, the joint centre and the cube's corners
+    """
+    import torch
+    from skimage import measure
+
+    with torch.no_grad():
+        code = net.encode(*network_inputs(shape))
+    c = code[0, -3:].numpy().astype(np.float64)
+    lo, hi = c - half, c + half
+    axes = [np.linspace(lo[a], hi[a], n) for a in range(3)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    with torch.no_grad():
+        field = net.decode(code, torch.as_tensor(grid, dtype=torch.float32)[None])[0].numpy().reshape(n, n, n)
+    step = (hi - lo) / (n - 1)
+    if field.min() < 0.5 < field.max():
+        verts, faces, _, _ = measure.marching_cubes(field, level=0.5, spacing=tuple(step))
+        surface = trimesh.Trimesh(verts + lo, faces[:, ::-1], process=False)   # flipped: normals point outwards
+    else:
+        surface = trimesh.Trimesh()
+    return surface, c, lo, hi
+
+
+def box_camera(category: str, centre, half: float) -> list:
+    """A camera looking at the cube of half side ``half`` around ``centre`` along the category's direction."""
+    d = np.asarray(CAMERAS[category]["direction"], dtype=float)
+    d /= np.linalg.norm(d)
+    distance = 1.15 * half * np.sqrt(3) / np.sin(np.radians(15))   # the cube's sphere fills the 30-degree view
+    return [tuple(np.asarray(centre) + distance * d), tuple(centre), CAMERAS[category]["up"]]
