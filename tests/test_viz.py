@@ -333,3 +333,33 @@ def test_save_png_is_atomic(tmp_path, monkeypatch):
         plt.close(fig)
     assert target.read_bytes() == before
     assert [p.name for p in Path(tmp_path).iterdir()] == ["keep.png"]
+
+
+def test_field_slice_and_joint_close_up_on_an_untrained_network():
+    import data_gen
+    from coalesce_lite.nn.joint import JointSynthesisNet
+    net = JointSynthesisNet("mug", seed=0).eval()
+    mug = data_gen.generate("mug", 0)
+    s = viz.field_slice(net, mug, axis=2, half=0.3, res=16)
+    assert s["field"].shape == s["truth"].shape == s["eroded"].shape == (16, 16)
+    assert s["labels"] == ("x", "y") and s["plane"].startswith("z = ")
+    assert not (s["eroded"] & ~s["truth"]).any()
+    assert viz.field_slice(net, mug, axis=1, res=4)["labels"] == ("x", "z")
+    with pytest.raises(ValueError, match="axis must be"):
+        viz.field_slice(net, mug, axis=3)
+    fig = viz.plot_field_slices({"mug": s})
+    assert len(fig.axes) >= 4
+    plt.close(fig)
+    surface, centre, lo, hi = viz.joint_close_up(net, mug, 0.2, n=12)
+    assert np.allclose(hi - lo, 0.4) and np.allclose((lo + hi) / 2, centre)
+    if len(surface.faces):
+        assert (surface.vertices >= lo - 1e-6).all() and (surface.vertices <= hi + 1e-6).all()
+
+
+def test_crop_mesh_and_box_camera():
+    box = trimesh.creation.box(extents=(2, 2, 2))
+    half = viz.crop_mesh(box, np.array([0.0, -2, -2]), np.array([2.0, 2, 2]))
+    assert half.vertices[:, 0].min() >= -1e-9 and np.isclose(half.vertices[:, 0].max(), 1.0)
+    assert len(viz.crop_mesh(box, np.array([5.0, 5, 5]), np.array([6.0, 6, 6])).faces) == 0
+    eye, focus, up = viz.box_camera("chair", np.zeros(3), 0.1)
+    assert focus == (0.0, 0.0, 0.0) and np.linalg.norm(eye) > 0.5 and len(up) == 3
