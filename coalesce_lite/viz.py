@@ -42,7 +42,8 @@ pv.OFF_SCREEN = True
 __all__ = ["PART_COLORS", "JOINT_COLOR", "MESH_COLOR", "BACKGROUND", "CAMERAS", "SAMPLE_COLORS",
            "part_color", "render_shape", "render_parts", "render_assembly", "render_mesh",
            "render_points", "render_samples", "show_grid", "save_png", "assembly_panels", "assembly_figure",
-           "network_inputs", "field_slice", "plot_field_slices", "crop_mesh", "joint_close_up", "box_camera"]
+           "network_inputs", "field_slice", "plot_field_slices", "crop_mesh", "joint_close_up", "box_camera",
+           "pipeline_figure"]
 
 #: RGB floats in [0, 1] for every part name of the course (ShapeNet-part names).
 #: A mug's ``body`` and an airplane's ``body`` share a colour.
@@ -880,3 +881,50 @@ def box_camera(category: str, centre, half: float) -> list:
     d /= np.linalg.norm(d)
     distance = 1.15 * half * np.sqrt(3) / np.sin(np.radians(15))   # the cube's sphere fills the 30-degree view
     return [tuple(np.asarray(centre) + distance * d), tuple(centre), CAMERAS[category]["up"]]
+
+
+def pipeline_figure(stages, *, note: str | None = None, title: str = "COALESCE, stage by stage"):
+    """A map of the pipeline: one box per stage, in rows of five that snake (the second row runs
+    right to left), joined by arrows.
+
+    Parameters
+    ----------
+    stages : sequence of (name, paper section, notebook) str triples, at most ten
+    note : str, optional, a line written above the boxes
+    title : str
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from matplotlib.patches import FancyArrowPatch, FancyBboxPatch
+
+    stages = list(stages)
+    if not 1 <= len(stages) <= 10 or any(len(s) != 3 for s in stages):
+        raise ValueError("stages must be 1 to 10 (name, section, notebook) triples")
+    fig, ax = plt.subplots(figsize=(13, 4.6))
+    ax.set_xlim(0, 5)
+    ax.set_ylim(0, 2.3)
+    ax.set_axis_off()
+    centres = []
+    for k, (name, section, nb) in enumerate(stages):
+        row, col = divmod(k, 5)
+        col = col if row == 0 else 4 - col
+        x, y = col + 0.5, 1.65 - 1.15 * row
+        centres.append((x, y))
+        ax.add_patch(FancyBboxPatch((x - 0.4, y - 0.36), 0.8, 0.72, boxstyle="round,pad=0.02",
+                                    facecolor=(0.80, 0.88, 0.96), edgecolor=(0.3, 0.3, 0.35)))
+        ax.text(x, y + 0.12, name, ha="center", va="center", fontsize=10.5)
+        ax.text(x, y - 0.22, f"{section}  ·  nb {nb}", ha="center", va="center", fontsize=8.5,
+                color=(0.25, 0.25, 0.3))
+    for (x0, y0), (x1, y1) in zip(centres[:-1], centres[1:]):
+        if y0 == y1:
+            d = 0.42 if x1 > x0 else -0.42
+            start, end = (x0 + d, y0), (x1 - d, y1)
+        else:
+            start, end = (x0, y0 - 0.38), (x1, y1 + 0.38)
+        ax.add_patch(FancyArrowPatch(start, end, arrowstyle="-|>", mutation_scale=14, color=(0.3, 0.3, 0.35)))
+    if note:
+        ax.text(0.1, 2.22, note, fontsize=9.5, va="center")
+    ax.set_title(title, fontsize=13)
+    return fig

@@ -363,3 +363,14 @@ def test_crop_mesh_and_box_camera():
     assert len(viz.crop_mesh(box, np.array([5.0, 5, 5]), np.array([6.0, 6, 6])).faces) == 0
     eye, focus, up = viz.box_camera("chair", np.zeros(3), 0.1)
     assert focus == (0.0, 0.0, 0.0) and np.linalg.norm(eye) > 0.5 and len(up) == 3
+
+
+def test_pipeline_figure_draws_a_box_per_stage():
+    stages = [(f"stage {k}", "Sec. 3", f"{k:02d}") for k in range(7)]
+    fig = viz.pipeline_figure(stages, note="a note")
+    ax = fig.axes[0]
+    assert len([p for p in ax.patches if type(p).__name__ == "FancyBboxPatch"]) == 7
+    assert len([p for p in ax.patches if type(p).__name__ == "FancyArrowPatch"]) == 6
+    plt.close(fig)
+    with pytest.raises(ValueError, match="triples"):
+        viz.pipeline_figure([("a", "b")])
