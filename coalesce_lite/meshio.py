@@ -127,6 +127,16 @@ def _load_trimesh(path: Path, name: str, ext: str) -> trimesh.Trimesh:
     return trimesh.Trimesh(vertices, np.asarray(loaded.faces, dtype=np.int64), process=False)
 
 
+def _write_file(path: Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically, creating its folder (a ValueError if that fails)."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ValueError(f"cannot create the folder of {str(path)!r}: {err.strerror or err}") from None
+    atomic_write(path, lambda f: f.write(data))
+    return path
+
+
 def load_mesh(path, name: str = "mesh") -> trimesh.Trimesh:
     """Read one triangle mesh from a file.
 
@@ -188,12 +198,7 @@ def save_mesh(mesh, path) -> Path:
     data = mesh.export(file_type=ext)
     if isinstance(data, str):
         data = data.encode("utf-8")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise ValueError(f"cannot create the folder of {str(path)!r}: {err.strerror or err}") from None
-    atomic_write(path, lambda f: f.write(data))
-    return path
+    return _write_file(path, data)
 
 
 LABELED_WRITE_FORMATS = ("obj", "ply")
@@ -272,12 +277,7 @@ def save_labeled_mesh(mesh, face_labels, part_names, path) -> Path:
         face_rows = np.zeros(len(faces), dtype=[("n", "u1"), ("v", "<i4", (3,)), ("label", "<i4")])
         face_rows["n"], face_rows["v"], face_rows["label"] = 3, faces, labels
         data = header + vertices.astype("<f8").tobytes() + face_rows.tobytes()
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise ValueError(f"cannot create the folder of {str(path)!r}: {err.strerror or err}") from None
-    atomic_write(path, lambda f: f.write(data))
-    return path
+    return _write_file(path, data)
 
 
 # --------------------------------------------------------------------------- polygon readers

@@ -37,6 +37,16 @@ def test_assemble_writes_mesh_and_picture(tmp_path, part_files, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mug.glb", "mug.png"]
 
 
+def _assert_refused(tmp_path, capsys, args, message):
+    """``coalesce-lite assemble ARGS`` exits 2 with ``message`` on stderr and writes no output."""
+    out = tmp_path / "out.ply"
+    rc = main(["assemble"] + args + ["--category", "mug", "-o", str(out)] + FAST)
+    err = capsys.readouterr().err
+    assert rc == 2 and "coalesce-lite: error:" in err
+    assert re.search(message, err), err
+    assert not out.exists()
+
+
 @pytest.mark.parametrize("args, message", [
     (["seat=PART"], "unknown part name.*'seat'.*body"),
     (["body"], "NAME=FILE"),
@@ -48,12 +58,7 @@ def test_bad_parts_exit_2_and_write_nothing(tmp_path, part_files, capsys, args, 
     (tmp_path / "notes.txt").write_text("not a mesh")
     args = [a.replace("PART", str(part_files["body"])).replace("=missing", f"={tmp_path}/missing")
             .replace("=notes", f"={tmp_path}/notes") for a in args]
-    out = tmp_path / "out.ply"
-    rc = main(["assemble"] + args + ["--category", "mug", "-o", str(out)] + FAST)
-    err = capsys.readouterr().err
-    assert rc == 2 and "coalesce-lite: error:" in err
-    assert re.search(message, err), err
-    assert not out.exists()
+    _assert_refused(tmp_path, capsys, args, message)
 
 
 def test_bad_outputs_exit_2_before_any_work(tmp_path, part_files, capsys):
@@ -188,9 +193,4 @@ def test_bad_labelled_parts_exit_2_and_write_nothing(tmp_path, labelled_files, c
     args = [a.replace("OBJ", str(labelled_files["obj"])).replace("NOGROUPS", str(tmp_path / "nogroups.obj"))
             .replace("CHAIR", str(tmp_path / "chair.obj")).replace("=missing", f"={tmp_path}/missing")
             for a in args]
-    out = tmp_path / "out.ply"
-    rc = main(["assemble"] + args + ["--category", "mug", "-o", str(out)] + FAST)
-    err = capsys.readouterr().err
-    assert rc == 2 and "coalesce-lite: error:" in err
-    assert re.search(message, err), err
-    assert not out.exists()
+    _assert_refused(tmp_path, capsys, args, message)
