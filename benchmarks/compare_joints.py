@@ -1,12 +1,14 @@
 """Compare joint synthesis networks by how well their assemblies connect, on held-out shapes.
 
-For every checkpoint given (``NAME=PATH``; ``shipped`` for the shipped network) and every
+For every checkpoint given (``NAME=PATH``; ``shipped`` for the shipped default network,
+``shipped:imnet`` or ``shipped:local`` for the shipped one with that decoder) and every
 design family asked for, the held-out shapes (seeds 4, 9, 14, ...) go through
 ``assemble(..., align=False)`` under the ``gt`` protocol (eroded parts at their true
 placement, so only the joint network differs) with the shipped alignment network. Per
 network and family the script prints: shapes in one piece, shapes joined by seams, mean
 pieces, the raw joint's mean loop reach per part label, and the mean stitched Chamfer
-distance (x 10^3) to the ground truth (16384 surface samples per mesh, as in ``results/``);
+distance (x 10^3) to the ground truth (16384 surface samples per mesh, as in ``results/``), the
+shapes without self-intersections and the mean seconds of ``assemble``;
 ``--json FILE`` writes every shape's row too.
 
 Run from the repository root, with the virtual environment active::
@@ -42,6 +44,8 @@ def _network(spec: str, category: str):
     name, path = spec.split("=", 1)
     if path == "shipped":
         return name, load_pretrained("joints", category)[0]
+    if path.startswith("shipped:"):                  # shipped:imnet, shipped:local
+        return name, load_pretrained("joints", category, decoder=path.split(":", 1)[1])[0]
     return name, load_checkpoint(path, kind="joints", category=category)[0]
 
 
@@ -73,7 +77,7 @@ def summary_line(name: str, family: str, rows: list, labels) -> str:
     return (f"| {name} | {family} | {len(rows)} | {sum(r['pieces'] == 1 for r in rows)} | "
             f"{sum(r['joined'] for r in rows)} | {np.mean([r['pieces'] for r in rows]):.1f} | "
             f"{', '.join(reach)} | {np.mean([r['chamfer_x1e3'] for r in rows]):.3f} | "
-            f"{np.mean([r['seconds'] for r in rows]):.1f} |")
+            f"{sum(r['self_intersections'] == 0 for r in rows)} | {np.mean([r['seconds'] for r in rows]):.1f} |")
 
 
 def main(argv=None) -> None:
@@ -87,7 +91,8 @@ def main(argv=None) -> None:
     torch.set_num_threads(1)
     labels = data_gen.PART_NAMES[args.category]
     lines = ["| network | family | shapes | one piece | joined | mean pieces | reach per part | "
-             "stitched CD x1e3 | assemble s |", "|---|---|---:|---:|---:|---:|---|---:|---:|"]
+             "stitched CD x1e3 | no self-intersection | assemble s |",
+             "|---|---|---:|---:|---:|---:|---|---:|---:|---:|"]
     everything = {}
     for spec in args.networks:
         name, joint = _network(spec, args.category)

@@ -2,7 +2,7 @@
 
 The paper's step sizes (0.002 for the part transforms, 1e-4 for the decoder)
 made the Chamfer distance worse with the lite networks (results/, README). This
-script measures, for a few pairs ``(lr_transform, lr_decoder)``, the Chamfer
+script measures, for a few settings (:data:`VARIANTS`: step sizes, step rule, early stop), the Chamfer
 distance x 10^3 to the ground truth of the three stages of ``assemble`` (before
 optimisation, after it, stitched) on shapes of the *training* split (generator
 seeds with ``seed % 5 != 4``: 0, 1, 2, 3, 5, ...), under the ``gt`` and
@@ -30,14 +30,25 @@ import torch
 
 import data_gen
 from coalesce_lite.assembly import assemble
-from coalesce_lite.evaluation import protocol_input
+from coalesce_lite.checkpoint import load_checkpoint
+from coalesce_lite.evaluation import connection, protocol_input
 from coalesce_lite.metrics import chamfer_distance
 from coalesce_lite.pretrained import load_pretrained
 from coalesce_lite.tto import LR_DECODER, LR_TRANSFORM
 
-#: (lr_transform, lr_decoder) pairs tried; the first is the paper's.
-SETTINGS = ((LR_TRANSFORM, LR_DECODER), (5e-4, 1e-4), (2e-4, 1e-4), (5e-4, 3e-5), (2e-4, 3e-5),
-            (1e-4, 1e-5))
+#: The variants tried: a name and ``assemble``'s ``tto_rounds`` and ``tto_options``. The first
+#: skips the stage; "paper" is the paper's step sizes with every Adam step; "monotone" undoes a
+#: step that raises h (``step_rule="monotone"``); "lite" is a tenth of the paper's transform
+#: step and 0.3 of its decoder step.
+VARIANTS = (
+    ("no TTO", 0, {}),
+    ("paper", 25, {"lr_transform": LR_TRANSFORM, "lr_decoder": LR_DECODER}),
+    ("paper, monotone", 25, {"lr_transform": LR_TRANSFORM, "lr_decoder": LR_DECODER, "step_rule": "monotone"}),
+    ("lite", 25, {"lr_transform": 2e-4, "lr_decoder": 3e-5}),
+    ("lite, monotone", 25, {"lr_transform": 2e-4, "lr_decoder": 3e-5, "step_rule": "monotone"}),
+    ("lite, monotone, patience 3", 25, {"lr_transform": 2e-4, "lr_decoder": 3e-5, "step_rule": "monotone",
+                                        "patience": 3}),
+)
 
 
 def training_seeds(count: int) -> list:
@@ -61,42 +72,48 @@ def main(argv=None):
     parser.add_argument("--protocols", nargs="+", default=["gt", "jitter"], choices=["gt", "jitter"])
     parser.add_argument("--count", type=int, default=4, help="training shapes per category")
     parser.add_argument("--json", default=None, help="also write the rows here")
+    parser.add_argument("--joints", nargs="*", default=[], metavar="CATEGORY=PATH",
+                        help="a joint network checkpoint to use instead of the shipped one")
     args = parser.parse_args(argv)
+    joints = dict(spec.split("=", 1) for spec in args.joints)
     torch.set_num_threads(1)
     rows = []
     for category in args.categories:
-        model = (load_pretrained("alignment", category)[0], load_pretrained("joints", category)[0])
+        joint = (load_checkpoint(joints[category], kind="joints", category=category)[0] if category in joints
+                 else load_pretrained("joints", category)[0])
+        model = (load_pretrained("alignment", category)[0], joint)
         for protocol in args.protocols:
             for seed in training_seeds(args.count):
                 inp = protocol_input(category, seed, protocol)
-                for lr_t, lr_d in SETTINGS:
+                for name, rounds, options in VARIANTS:
                     t = time.perf_counter()
                     r = assemble(inp.parts, category, model=model, align=protocol == "jitter",
-                                 tto_options={"lr_transform": lr_t, "lr_decoder": lr_d})
+                                 tto_rounds=rounds, tto_options=options)
                     before = concat(list(r.stages["aligned"].values()) + [r.stages["raw_joint"]])
                     after = concat(list(r.parts.values()) + [r.stages["optimized_joint"]])
-                    rows.append({"category": category, "protocol": protocol, "seed": seed,
-                                 "lr_transform": lr_t, "lr_decoder": lr_d,
+                    conn = connection(r, category)
+                    rows.append({"category": category, "protocol": protocol, "seed": seed, "variant": name,
                                  "before": cd(before, inp.ground_truth), "after": cd(after, inp.ground_truth),
-                                 "stitched": cd(r.mesh, inp.ground_truth),
-                                 "seconds": time.perf_counter() - t})
+                                 "stitched": cd(r.mesh, inp.ground_truth), "pieces": conn["pieces"],
+                                 "joined": bool(conn["joined"]), "seconds": time.perf_counter() - t})
                     print(json.dumps(rows[-1]), flush=True)
     print()
     for category in args.categories:
         for protocol in args.protocols:
             print(f"### {category}, {protocol}, training seeds {training_seeds(args.count)}\n")
-            print("| lr_transform | lr_decoder | before | after | stitched |\n|---:|---:|---:|---:|---:|")
-            for lr_t, lr_d in SETTINGS:
-                mine = [r for r in rows if (r["category"], r["protocol"], r["lr_transform"], r["lr_decoder"])
-                        == (category, protocol, lr_t, lr_d)]
-                m = {k: np.mean([r[k] for r in mine]) for k in ("before", "after", "stitched")}
-                print(f"| {lr_t:g} | {lr_d:g} | {m['before']:.3f} | {m['after']:.3f} | {m['stitched']:.3f} |")
+            print("| variant | before | after | stitched | one piece | joined | s |\n"
+                  "|---|---:|---:|---:|---:|---:|---:|")
+            for name, _, _ in VARIANTS:
+                mine = [r for r in rows if (r["category"], r["protocol"], r["variant"]) == (category, protocol, name)]
+                m = {k: np.mean([r[k] for r in mine]) for k in ("before", "after", "stitched", "seconds")}
+                print(f"| {name} | {m['before']:.3f} | {m['after']:.3f} | {m['stitched']:.3f} | "
+                      f"{sum(r['pieces'] == 1 for r in mine)}/{len(mine)} | {sum(r['joined'] for r in mine)}/{len(mine)} "
+                      f"| {m['seconds']:.1f} |")
             print()
-    score = {s: np.mean([r["stitched"] for r in rows if (r["lr_transform"], r["lr_decoder"]) == s])
-             for s in SETTINGS}
+    score = {name: np.mean([r["stitched"] for r in rows if r["variant"] == name]) for name, _, _ in VARIANTS}
     best = min(score, key=score.get)
-    print(f"lowest mean stitched Chamfer x1e3 over everything: lr_transform {best[0]:g}, "
-          f"lr_decoder {best[1]:g} ({score[best]:.3f}; the paper's pair {score[SETTINGS[0]]:.3f})")
+    print(f"lowest mean stitched Chamfer x1e3 over everything: {best} ({score[best]:.3f}; "
+          + ", ".join(f"{k} {v:.3f}" for k, v in score.items()) + ")")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=1)

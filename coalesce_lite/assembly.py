@@ -75,7 +75,7 @@ from ._checks import check_device, check_positive_int, check_seed
 from .metrics import loop_distances, loop_gaps
 from .nn import check_network
 from .settings import LITE_TTO, N_LOCAL, N_POINTS
-from .erosion import boundary_loops
+from .erosion import boundary_loops, drop_fragments
 from .surface import boundary_distance
 
 __all__ = ["Assembly", "assemble", "tto_settings", "ASSEMBLY_STAGES", "STAGES", "part_points", "part_clouds",
@@ -356,7 +356,8 @@ def parts_from(category: str, sources) -> dict:
 
 # ----------------------------------------------------------------------------- the pipeline
 
-_TTO_OPTIONS = ("lr_transform", "lr_decoder", "betas", "lam", "n", "schedule", "patience", "tol")
+_TTO_OPTIONS = ("lr_transform", "lr_decoder", "betas", "lam", "n", "schedule", "patience", "tol",
+                "step_rule")
 #: The TTO step sizes ``assemble`` uses unless told otherwise: a tenth of the paper's for the
 #: transforms (0.002) and 0.3 of its 1e-4 for the decoder. Chosen on *training* shapes by
 #: ``benchmarks/tto_validation.py`` (lowest mean stitched Chamfer distance over 4 chairs and 4 mugs
@@ -395,7 +396,9 @@ def assemble(parts, category, *, model=None, align: bool = True, tto_rounds: int
     ----------
     parts : dict of str to trimesh.Trimesh
         Eroded parts (:func:`coalesce_lite.erosion.erode`), from the same or from different
-        objects, keyed by the category's part names; missing parts are allowed.
+        objects, keyed by the category's part names; missing parts are allowed. Pieces
+        of a part with under 0.5 % of its area (slivers that erosion cut off) are dropped
+        first (:func:`coalesce_lite.erosion.drop_fragments`, a warning each).
     category : {"chair", "mug"}
     model : (AlignmentNet, JointSynthesisNet), optional
         The networks to use; default the shipped ones (``load_pretrained``). Neither is
@@ -414,7 +417,8 @@ def assemble(parts, category, *, model=None, align: bool = True, tto_rounds: int
         Show the optimisation's progress bar.
     tto_options : dict, optional
         Keyword arguments of :func:`coalesce_lite.tto.test_time_optimize` (``lr_transform``,
-        ``lr_decoder``, ``betas``, ``lam``, ``n``), over :data:`TTO_DEFAULTS` (step sizes
+        ``lr_decoder``, ``betas``, ``lam``, ``n``, ``schedule``, ``patience``, ``tol``,
+        ``step_rule``), over :data:`TTO_DEFAULTS` (step sizes
         2e-4 and 3e-5, validated for the lite networks). The paper's step sizes:
         ``tto_options={"lr_transform": 0.002, "lr_decoder": 1e-4}``.
 
@@ -454,6 +458,11 @@ def assemble(parts, category, *, model=None, align: bool = True, tto_rounds: int
         device = check_device(device)
         alignment, joints = _check_model(model, category)
         warnings = []
+        for name in list(meshes):
+            meshes[name], dropped = drop_fragments(meshes[name])
+            for faces, share in dropped:
+                warnings.append(f"part {name!r}: a piece of {faces} faces ({100 * share:.2g} % of its area) "
+                                "dropped as erosion debris (erosion.drop_fragments)")
         lap("check")
 
         P = len(names)

@@ -35,12 +35,15 @@ from ._checks import check_labels, check_mesh, check_positive_int, check_seed, c
 from .surface import boundary_distance, sample_surface, segmentation_boundary
 from .topology import MeshTopology, topology, weld_vertices
 
-__all__ = ["PartPoints", "erode", "erode_points", "boundary_loops", "MIN_POINTS", "MIN_EXTENT"]
+__all__ = ["PartPoints", "erode", "erode_points", "boundary_loops", "drop_fragments", "MIN_POINTS", "MIN_EXTENT",
+           "MIN_FRAGMENT"]
 
 #: A part needs at least this many kept surface samples to count as present.
 MIN_POINTS = 32
 #: ... and a kept bounding box whose mean extent exceeds this fraction of the diagonal.
 MIN_EXTENT = 0.01
+#: :func:`drop_fragments`: pieces of an eroded part with less than this share of its area are debris.
+MIN_FRAGMENT = 0.005
 #: Finest refinement allowed near the cut (the face count grows like 1 / edge_length).
 MIN_EDGE_LENGTH = 0.001
 
@@ -524,3 +527,71 @@ def boundary_loops(part_mesh, min_length: int = 0) -> list:
             or min_length < 0:
         raise ValueError(f"min_length must be a non-negative integer, got {min_length!r}")
     return topology(mesh, weld="unique").boundary_loops("fan", min_length=min_length)
+
+
+def drop_fragments(part_mesh, min_fraction: float = MIN_FRAGMENT):
+    """An eroded part without the slivers that erosion can cut off it.
+
+    Where two cut lines of :func:`erode` pass close to each other they can leave a
+    sliver of the part on its own: a few dozen faces between two eroded regions,
+    with a boundary loop too short or too narrow to meet a joint. Stitching caps such
+    a sliver, and it stays a closed piece of its own next to the assembled shape.
+    This drops every piece (faces joined over edges, coincident vertices welded, as
+    :func:`coalesce_lite.metrics.piece_count` counts them) whose area is below
+    ``min_fraction`` of the part's area (the largest piece always stays); the legs of
+    a chair, each a quarter of its leg part, or the spindles of a back stay.
+
+    Parameters
+    ----------
+    part_mesh : trimesh.Trimesh
+        (V, 3) vertices, (F, 3) faces, e.g. a value of :func:`erode`.
+    min_fraction : float in [0, 1), default 0.005
+        0 keeps everything.
+
+    Returns
+    -------
+    mesh : trimesh.Trimesh
+        ``part_mesh`` itself when nothing is dropped; otherwise its kept faces, unused
+        vertices removed (``process=False``, the kept faces in their order).
+    dropped : list of (int, float)
+        Face count and share of the part's area of every dropped piece.
+
+    Raises
+    ------
+    ValueError
+        ``part_mesh`` not a Trimesh, or ``min_fraction`` outside [0, 1).
+
+    Examples
+    --------
+    >>> import trimesh
+    >>> big = trimesh.creation.box()
+    >>> speck = trimesh.creation.box(extents=[0.02] * 3).apply_translation([2, 0, 0])
+    >>> mesh, dropped = drop_fragments(trimesh.util.concatenate([big, speck]))
+    >>> len(mesh.faces), dropped
+    (12, [(12, 0.0004)])
+    """
+    if not isinstance(part_mesh, trimesh.Trimesh):
+        raise ValueError(f"part_mesh must be a trimesh.Trimesh, got {type(part_mesh).__name__}")
+    min_fraction = float(min_fraction)
+    if not 0.0 <= min_fraction < 1.0:
+        raise ValueError(f"min_fraction must be in [0, 1), got {min_fraction}")
+    faces = np.asarray(part_mesh.faces, dtype=np.int64).reshape(-1, 3)
+    if min_fraction == 0.0 or len(faces) == 0:
+        return part_mesh, []
+    verts = np.asarray(part_mesh.vertices, dtype=np.float64)
+    topo = MeshTopology.of(verts, faces, weld="lowest")
+    labels, count = topo.face_components()
+    if count < 2:
+        return part_mesh, []
+    area = np.asarray(part_mesh.area_faces, dtype=np.float64)[topo.face_index]
+    piece_area = np.bincount(labels, weights=area, minlength=count)
+    share = piece_area / max(float(piece_area.sum()), np.finfo(float).tiny)
+    small = share < min_fraction
+    small[np.argmax(share)] = False                      # the largest piece always stays
+    if not small.any():
+        return part_mesh, []
+    dropped = [(int(np.sum(labels == k)), round(float(share[k]), 4)) for k in np.flatnonzero(small)]
+    keep = np.ones(len(faces), dtype=bool)
+    keep[topo.face_index[small[labels]]] = False
+    used, local = np.unique(faces[keep], return_inverse=True)
+    return trimesh.Trimesh(verts[used], local.reshape(-1, 3), process=False), dropped

@@ -131,6 +131,8 @@ class TTOSettings:
         Stop once the objective stalls for this many rounds (None: every round, the paper).
     tol : float
         The relative fall that counts as progress for ``patience``.
+    step_rule : {"adam", "monotone"}
+        Take every Adam step (the paper), or undo those that raise h.
     """
 
     rounds: int = 25
@@ -142,6 +144,7 @@ class TTOSettings:
     schedule: str = "constant"
     patience: int | None = None
     tol: float = 1e-3
+    step_rule: str = "adam"
 
     def options(self) -> dict:
         """The keyword arguments of ``test_time_optimize`` (all but ``rounds``)."""

@@ -650,16 +650,23 @@ def cut_joint(joint_mesh, matching: LoopMatching) -> CutJoint:
     only from ``u -> v`` faces is removed, and one reached from no loop at
     all (a stray piece, not connected to any seam) is removed too.
 
-    Loops are taken closest match first (lowest ``mean_distance``, then
-    matching order).  A loop sharing a vertex with one taken before it, or
-    with a loop edge lacking a face on one side, is skipped with a warning.
-    The joint is then cut along all the others at once; while some component
-    lies on both sides (the cuts do not separate the mesh), the farthest
-    loop touching such a component is dropped.  Each dropped loop then gets
-    a second chance, closest first: it is put back if the cut stays clean
-    with it (fewer cuts can make a loop clean that was not), and otherwise
-    skipped with a warning.  Adding a cut only splits components, so the
-    loops kept before stay clean.
+    Which loops to cut along: each matched loop is first cut on its own, to
+    count the faces that its cut alone removes (0 for a loop that does not
+    separate the mesh by itself, such as one of a handle's two loops on a
+    joint shaped like a ring).  Loops are taken in that order, fewest first,
+    then lowest ``mean_distance``, then matching order; a loop sharing a
+    vertex with one taken before it, or with a loop edge lacking a face on one
+    side, is skipped with a warning.  The joint is then cut along all the
+    others at once; while some component lies on both sides (the cuts do not
+    separate the mesh), the loop touching such a component whose cut alone
+    removes the most is dropped (a loop that closes a part's stump removes a
+    small cap of joint surface; one whose part side is most of the joint is
+    the likelier to be wrong: dropping the farthest match instead kept a seat
+    loop whose part side held 97 % of a chair's joint, and the back's and the
+    arms' joint surface went with it).  Each dropped loop then
+    gets a second chance, fewest removed faces first: it is put back if the
+    cut stays clean with it, and otherwise skipped with a warning.  Adding a
+    cut only splits components, so the loops kept before stay clean.
 
     Parameters
     ----------
@@ -689,35 +696,43 @@ def cut_joint(joint_mesh, matching: LoopMatching) -> CutJoint:
     joint = _graph(joint_mesh)
     topo = joint.topology                  # faces: joint.faces, vertices: joint.vertices
     faces, n = joint.faces, len(joint.vertices)
-    warnings, loops, sides, claimed = [], [], [], set()
-    order = sorted((m.mean_distance, i) for i, m in enumerate(matching.loops) if m.matched)
+    warnings, candidates = [], []
     number = _loop_numbers(matching)
-    for _, i in order:
-        m = matching.loops[i]
+    for i, m in enumerate(matching.loops):
+        if not m.matched:
+            continue
         loop = np.asarray(m.joint_loop, dtype=np.int64)
         if loop.min() < 0 or loop.max() >= n:
             raise ValueError(f"loop {i} of matching indexes joint vertices outside the joint mesh ({n} vertices)")
-        label = f"part {m.part!r}, loop {number[i]}"
-        if claimed.intersection(loop.tolist()):
-            warnings.append(f"{label} not stitched: its joint loop shares vertices with a loop already cut along")
-            continue
         side = _sides(loop, topo)
         if side is None:
-            warnings.append(f"{label} not stitched: its joint loop runs along an open edge of the joint mesh")
+            warnings.append(f"part {m.part!r}, loop {number[i]} not stitched: its joint loop runs along an "
+                            "open edge of the joint mesh")
+            continue
+        comp, conflict = _cut_conflict(topo, [(i, m, loop)], [side])
+        removed = 0 if conflict else int(np.isin(comp, np.setdiff1d(comp[side[0]], comp[side[1]])).sum())
+        candidates.append(((removed, m.mean_distance, i), m, loop, side))
+    loops, sides, keys, claimed = [], [], [], set()
+    for key, m, loop, side in sorted(candidates, key=lambda c: c[0]):
+        if claimed.intersection(loop.tolist()):
+            warnings.append(f"part {m.part!r}, loop {number[key[2]]} not stitched: its joint loop shares "
+                            "vertices with a loop already cut along")
             continue
         claimed.update(loop.tolist())
-        loops.append((i, m, loop))
+        loops.append((key[2], m, loop))
         sides.append(side)
-    # all loops at once; while some component is on both sides, drop the farthest loop touching one
+        keys.append(key)
+    # all loops at once; while some component is on both sides, drop the conflicting loop
+    # whose cut alone removes the most
     dropped = []
     while True:
         comp, conflict = _cut_conflict(topo, loops, sides)
         if not conflict:
             break
-        bad = max(conflict, key=lambda k: (loops[k][1].mean_distance, loops[k][0]))
-        dropped.append((loops.pop(bad), sides.pop(bad)))
-    # then give every dropped loop a second chance, closest first: fewer cuts may have made it clean
-    for (i, m, loop), side in sorted(dropped, key=lambda d: (d[0][1].mean_distance, d[0][0])):
+        bad = max(conflict, key=lambda k: keys[k])
+        dropped.append((keys.pop(bad), loops.pop(bad), sides.pop(bad)))
+    # then give every dropped loop a second chance, fewest removed faces first
+    for key, (i, m, loop), side in sorted(dropped, key=lambda d: d[0]):
         trial_comp, conflict = _cut_conflict(topo, loops + [(i, m, loop)], sides + [side])
         if conflict:
             warnings.append(f"part {m.part!r}, loop {number[i]} not stitched: cutting along it does not "
@@ -1302,7 +1317,17 @@ def _union(verts: np.ndarray, faces: np.ndarray, members: list, volumes: np.ndar
     origin = np.asarray(out.face_id, dtype=np.int64).reshape(-1)
     if len(f) == 0 or len(origin) != len(f):
         raise _UnionFailed("manifold3d returned no triangles or no face ids")
-    return v, f, origin, len(union.decompose())
+    # a union can enclose empty space (a joint shell over a part, open only towards it): the
+    # shells of such cavities wind inwards; the solid is filled, so they go
+    labels, count = _pieces(f, lowest_copies(v))
+    t = v[f]
+    signed = np.bincount(labels, weights=np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])),
+                         minlength=count)
+    keep = np.isin(labels, np.flatnonzero(signed > 0))
+    if not keep.any():
+        raise _UnionFailed("the union has no outward shell")
+    used, local = np.unique(f[keep], return_inverse=True)
+    return v[used], local.reshape(-1, 3), origin[keep], int(np.sum(signed > 0)), int(np.sum(signed <= 0))
 
 
 def unite_pieces(mesh, *, pairs=None):
@@ -1344,7 +1369,9 @@ def unite_pieces(mesh, *, pairs=None):
         ``face_origin`` ((F',) int64): for every output face the input face it comes from (a
         union face lies on, and in the plane of, that input face);
         ``self_intersections_before``, ``self_intersections_after`` (int): intersecting
-        non-adjacent triangle pairs of input and output; ``warnings`` (list of str).
+        non-adjacent triangle pairs of input and output; ``cavities_filled`` (int): closed
+        shells of empty space inside a union (inward-wound, as a joint shell laid over a part
+        can enclose), dropped so that the solid is filled; ``warnings`` (list of str).
 
     Raises
     ------
@@ -1368,7 +1395,7 @@ def unite_pieces(mesh, *, pairs=None):
     faces = np.asarray(mesh.faces, dtype=np.int64).reshape(-1, 3)
     info = {"pieces_before": 0, "pieces_after": 0, "groups": [], "united": 0, "failed": [], "left_alone": {},
             "face_origin": np.arange(len(faces), dtype=np.int64), "self_intersections_before": int(len(pairs)),
-            "self_intersections_after": int(len(pairs)), "warnings": []}
+            "self_intersections_after": int(len(pairs)), "cavities_filled": 0, "warnings": []}
     if len(faces) == 0:
         return mesh, info
     labels, count = _pieces(faces, lowest_copies(verts))
@@ -1427,13 +1454,14 @@ def unite_pieces(mesh, *, pairs=None):
     out_verts, out_faces, origin, bodies, united = [], [], [], 0, set()
     for group in groups:
         try:
-            v, f, o, n = _union(verts, faces, [members[k] for k in group], volume[group])
+            v, f, o, n, cavities = _union(verts, faces, [members[k] for k in group], volume[group])
         except _UnionFailed as err:
             info["failed"].append(group)
             info["warnings"].append(f"uniting pieces {group} failed ({err}): they are kept as they were, "
                                     f"overlapping")
             continue
         info["groups"].append(group)
+        info["cavities_filled"] += cavities
         united.update(group)
         v, f, _ = _split_fans(v, f)
         out_verts.append(v)
@@ -1499,6 +1527,7 @@ class StitchResult:
         ``pieces_before_union`` (the pieces that seams and caps alone make),
         ``self_intersections_before_union``, ``united_pieces`` (pieces that went
         into a union), ``union_groups``, ``union_failed`` (groups kept un-united),
+        ``cavities_filled`` (empty shells inside a union, dropped),
         and ``union_left_alone`` (pieces that are not closed solids).
 
         *Joined by seams* (:func:`coalesce_lite.metrics.is_joined`: one piece,
@@ -1688,6 +1717,7 @@ def stitch(parts, joint_mesh, *, matching: LoopMatching | None = None, weight: f
                      self_intersections_before_union=info["self_intersections_before"],
                      self_intersections=info["self_intersections_after"], united_pieces=info["united"],
                      union_groups=len(info["groups"]), union_failed=len(info["failed"]),
+                     cavities_filled=info["cavities_filled"],
                      union_left_alone=len(info["left_alone"]))
         timings["union"] = time.perf_counter() - clock
         faces = np.asarray(mesh.faces, dtype=np.int64)

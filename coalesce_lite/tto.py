@@ -77,7 +77,7 @@ of a known displacement it removes, is measured in ``results/`` and by
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -87,8 +87,8 @@ from .nn import check_network
 from .nn.pointnet2 import reuse_farthest_points
 from .settings import PAPER_TTO
 
-__all__ = ["N_MATCH", "ROUNDS", "LR_TRANSFORM", "LR_DECODER", "BETAS", "LAMBDA", "SCHEDULES", "TTOResult",
-           "match_points_from_parts", "tto_objective", "test_time_optimize"]
+__all__ = ["N_MATCH", "ROUNDS", "LR_TRANSFORM", "LR_DECODER", "BETAS", "LAMBDA", "SCHEDULES", "STEP_RULES",
+           "TTOResult", "match_points_from_parts", "tto_objective", "test_time_optimize"]
 
 # The paper's settings (coalesce_lite.settings.PAPER_TTO), the defaults of this module's functions.
 #: Size of N(J), the near-joint points of the matching objective (paper: 1024).
@@ -104,6 +104,9 @@ BETAS = PAPER_TTO.betas
 LAMBDA = PAPER_TTO.lam
 #: Step-size schedules over the rounds: the paper's constant steps, or a cosine decay to 0.
 SCHEDULES = ("constant", "cosine")
+#: Step rules (``test_time_optimize(step_rule=...)``): every Adam step (the paper), or only those
+#: that do not raise h.
+STEP_RULES = ("adam", "monotone")
 
 
 # ----------------------------------------------------------------------------- checks
@@ -337,6 +340,8 @@ class TTOResult:
         h of the input placement and network (equals ``history[0]["objective"]``).
     objective_after : float
         h after the last step.
+    undone : list of int
+        Steps undone by ``step_rule="monotone"`` (empty for ``"adam"``).
     """
 
     model: object
@@ -353,6 +358,7 @@ class TTOResult:
     history: list
     objective_before: float
     objective_after: float
+    undone: list = field(default_factory=list)
 
     def apply(self, mesh, part: int):
         """``mesh`` moved like part ``part``'s points: ``c + s (x - c) + t`` (a new Trimesh).
@@ -416,6 +422,25 @@ class _Adam:
             p.addcdiv_(m, denom, value=-self.lr / c1)
 
 
+def _saved(opt: _Adam):
+    """What undoing a step of ``opt`` needs: its parameters, moments and step count, copied."""
+    return (opt, opt.t, [p.detach().clone() for p in opt.params], [m.clone() for m in opt.m],
+            [v.clone() for v in opt.v])
+
+
+@torch.no_grad()
+def _restore(saved) -> None:
+    """Put an optimiser and its parameters back as :func:`_saved` copied them."""
+    opt, t, params, m, v = saved
+    opt.t = t
+    for dst, src in zip(opt.params, params):
+        dst.copy_(src)
+    for dst, src in zip(opt.m, m):
+        dst.copy_(src)
+    for dst, src in zip(opt.v, v):
+        dst.copy_(src)
+
+
 def _stalled(history: list, patience: int, tol: float) -> bool:
     """True when the last ``patience`` rounds' objectives came no lower than ``(1 - tol)`` x the best before.
 
@@ -450,7 +475,8 @@ def _place(points, centers, scale, translation):
 def test_time_optimize(net, points, normals, present, *, rounds: int = ROUNDS,
                        lr_transform: float = LR_TRANSFORM, lr_decoder: float = LR_DECODER,
                        betas=BETAS, lam: float = LAMBDA, n: int = N_MATCH, seed: int = 0,
-                       schedule: str = "constant", patience=None, tol: float = 1e-3, category=None,
+                       schedule: str = "constant", patience=None, tol: float = 1e-3,
+                       step_rule: str = "adam", category=None,
                        device="cpu", progress: bool = False) -> TTOResult:
     """Alternate Adam on the part transforms and on the decoder weights (paper 3.3).
 
@@ -491,6 +517,16 @@ def test_time_optimize(net, points, normals, present, *, rounds: int = ROUNDS,
         round, as the paper does). ``history`` then has fewer than ``2 * rounds`` entries.
     tol : float > 0, default 1e-3
         The relative fall that counts as progress for ``patience``.
+    step_rule : {"adam", "monotone"}, default "adam"
+        ``"adam"``: every Adam step is taken (the paper). ``"monotone"``: a step after
+        which h is higher than before it is undone (parameters and Adam's moments), and the
+        step size of its kind of unknown is halved for the rest of the run; so h never
+        rises. A transform step is judged by the objective that the following decoder step
+        starts from (the same encoder pass), a decoder step by the one the following
+        transform step starts from, and the last decoder step by the final objective: the
+        rule costs an encoder pass only for a transform step it undoes.
+        ``history`` records the objective each step starts from, after any undo, and
+        ``TTOResult.undone`` the steps undone.
     category : str, optional
         When given, the network must be of this category.
     device : str or torch.device, default "cpu"
@@ -525,6 +561,9 @@ def test_time_optimize(net, points, normals, present, *, rounds: int = ROUNDS,
         raise ValueError(f"schedule must be one of {list(SCHEDULES)}, got {schedule!r}")
     if patience is not None:
         patience = check_positive_int(patience, "patience (None: every round)")
+    if step_rule not in STEP_RULES:
+        raise ValueError(f"step_rule must be one of {list(STEP_RULES)}, got {step_rule!r}")
+    monotone = step_rule == "monotone"
     tol = check_positive_float(tol, "tol")
     device = check_device(device)
     x, nrm, pres, present_np = _inputs(net, points, normals, present, category, device)
@@ -558,13 +597,23 @@ def test_time_optimize(net, points, normals, present, *, rounds: int = ROUNDS,
         # frozen) is the code of the next transform step too, so its graph is kept for that
         # step's backward; only the decoder runs again (with the updated weights).
         placed, z = encode()
-        history = []
+        history, undone = [], []
+        shrink = {"transform": 1.0, "decoder": 1.0}      # halved for each undone step of that kind
+        before_t = before_d = None                       # (h before the step, saved state) of the last steps
         bar = tqdm(range(2 * rounds), desc="test-time optimisation", leave=False, disable=not progress)
         for step in bar:
             factor = _lr_factor(schedule, step // 2, rounds)
-            opt_t.lr, opt_d.lr = lr_transform * factor, lr_decoder * factor
+            opt_t.lr = lr_transform * factor * shrink["transform"]
+            opt_d.lr = lr_decoder * factor * shrink["decoder"]
             if step % 2 == 0:                    # transforms move, decoder frozen
                 loss = _match_l1(model, placed, z, nrm, part, point, lam)
+                if monotone and before_d is not None and float(loss.detach()) > before_d[0]:
+                    _restore(before_d[1])        # the decoder step raised h: undo it
+                    shrink["decoder"] *= 0.5
+                    undone.append(step - 1)
+                    loss = _match_l1(model, placed, z, nrm, part, point, lam)
+                if monotone:
+                    before_t = (float(loss.detach()), _saved(opt_t))
                 opt_t.zero_grad(set_to_none=True)
                 loss.backward()
                 for g in (scale.grad, translation.grad):
@@ -576,9 +625,20 @@ def test_time_optimize(net, points, normals, present, *, rounds: int = ROUNDS,
                 phase = "transform"
             else:                                # decoder moves, transforms frozen
                 placed, z = encode()
+                if monotone:
+                    with torch.no_grad():
+                        h_now = float(_match_l1(model, placed, z, nrm, part, point, lam))
+                    if h_now > before_t[0]:
+                        _restore(before_t[1])    # the transform step raised h: undo it
+                        shrink["transform"] *= 0.5
+                        undone.append(step - 1)
+                        placed, z = encode()
+                    before_d = (None, _saved(opt_d))
                 for p in decoder_params:
                     p.requires_grad_(True)
                 loss = _match_l1(model, placed.detach(), z.detach(), nrm, part, point, lam)
+                if monotone:
+                    before_d = (float(loss.detach()), before_d[1])
                 opt_d.zero_grad(set_to_none=True)
                 loss.backward()
                 opt_d.step()
@@ -597,6 +657,10 @@ def test_time_optimize(net, points, normals, present, *, rounds: int = ROUNDS,
         placed, z = placed.detach(), z.detach()       # the last decoder step's: transforms unchanged since
         with torch.no_grad():
             after = float(_match_l1(model, placed, z, nrm, part, point, lam))
+            if monotone and before_d is not None and after > before_d[0]:
+                _restore(before_d[1])            # the last decoder step raised h: undo it
+                undone.append(history[-1]["step"])
+                after = float(_match_l1(model, placed, z, nrm, part, point, lam))
         for p, flag in zip(model.parameters(), flags):
             p.requires_grad_(flag)
 
@@ -617,6 +681,7 @@ def test_time_optimize(net, points, normals, present, *, rounds: int = ROUNDS,
         history=history,
         objective_before=history[0]["objective"],
         objective_after=after,
+        undone=undone,
     )
 
 

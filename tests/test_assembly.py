@@ -11,6 +11,7 @@ from scipy.spatial import cKDTree
 
 import data_gen
 from coalesce_lite import boundary_loops, erode
+from coalesce_lite.erosion import drop_fragments
 from coalesce_lite.assembly import ASSEMBLY_STAGES, assemble, part_points
 from coalesce_lite.pretrained import load_pretrained
 
@@ -59,11 +60,16 @@ def test_part_points_sorted_toward_the_cut(mug4):
 def test_own_parts_unaligned(own_mug, mug4):
     result, again = own_mug
     names = list(mug4)
-    # the parts' vertices, moved only by TTO, are in the final mesh (stitching keeps them)
+    # the parts' vertices, moved only by TTO, are in the final mesh (stitching keeps them), but
+    # for the two slivers that erosion cut off mug 4's body (78 and 74 faces), dropped as debris
+    debris = [w for w in result.warnings if "dropped as erosion debris" in w]
+    assert len(debris) == 2 and all(w.startswith("part 'body': a piece of 7") for w in debris)
     tree = cKDTree(np.asarray(result.mesh.vertices))
     for name in names:
         tr = result.transforms[name]
-        moved = np.asarray(mug4[name].vertices) * tr["scale"] + tr["translation"]
+        kept = drop_fragments(mug4[name])[0]
+        assert len(kept.faces) == len(mug4[name].faces) - (152 if name == "body" else 0)
+        moved = np.asarray(kept.vertices) * tr["scale"] + tr["translation"]
         assert tree.query(moved)[0].max() < 1e-9
         # 2 rounds move a part by about 2 * lr (measured |s - 1| <= 0.004, |t| <= 0.005)
         assert abs(tr["scale"] - 1) < 0.05 and np.abs(tr["translation"]).max() < 0.05

@@ -325,3 +325,25 @@ def test_bad_meshes_and_labels():
         erode(s.mesh, s.face_labels, s.part_names, edge_length=1e-6)
     with pytest.raises(ValueError, match="empty"):
         boundary_loops(trimesh.Trimesh(np.zeros((0, 3)), np.zeros((0, 3), int)))
+
+
+def test_drop_fragments_drops_slivers_and_keeps_legs():
+    from coalesce_lite.erosion import drop_fragments
+    legs = [trimesh.creation.box(extents=[0.05, 0.4, 0.05]).apply_translation([x, 0, z])
+            for x in (-0.2, 0.2) for z in (-0.2, 0.2)]
+    sliver = trimesh.creation.box(extents=[0.02, 0.002, 0.02]).apply_translation([0, 0.3, 0])
+    part = trimesh.util.concatenate(legs + [sliver])
+    out, dropped = drop_fragments(part)
+    assert len(out.faces) == 4 * 12 and len(dropped) == 1 and dropped[0][0] == 12
+    assert dropped[0][1] < 0.005
+    assert np.allclose(np.sort(out.vertices, axis=0), np.sort(trimesh.util.concatenate(legs).vertices, axis=0))
+    # nothing to drop, or 0: the very same mesh
+    whole = trimesh.util.concatenate(legs)
+    assert drop_fragments(whole)[0] is whole and drop_fragments(part, 0.0) == (part, [])
+    # a higher bar drops legs only when each is under it (a leg is a quarter); the largest stays
+    assert len(drop_fragments(part, 0.3)[1]) == 4 and drop_fragments(part, 0.2)[1] == dropped
+    for bad in (-0.1, 1.0):
+        with pytest.raises(ValueError, match="min_fraction"):
+            drop_fragments(part, bad)
+    with pytest.raises(ValueError, match="trimesh.Trimesh"):
+        drop_fragments(part.vertices)

@@ -444,6 +444,22 @@ def test_unite_pieces_overlapping_nested_and_apart():
     assert out is apart and info["pieces_before"] == info["pieces_after"] == 3 and info["groups"] == []
 
 
+def test_unite_pieces_fills_the_cavity_a_union_encloses():
+    import manifold3d as mf
+    from coalesce_lite.stitching import unite_pieces
+    # a cup (a 2 x 2 x 2 box hollowed from the top, walls 0.25) and a lid over its opening:
+    # their union encloses the cup's inside, which manifold3d returns as an inward shell
+    cup = mf.Manifold.cube([2.0, 2.0, 2.0], True) - mf.Manifold.cube([1.5, 1.5, 2.0], True).translate([0, 0, 0.25])
+    m = cup.to_mesh()
+    cup = trimesh.Trimesh(np.asarray(m.vert_properties)[:, :3], np.asarray(m.tri_verts), process=False)
+    lid = trimesh.creation.box(extents=[2.0, 2.0, 0.5]).apply_translation([0.0, 0.0, 1.0])
+    out, info = unite_pieces(trimesh.util.concatenate([cup, lid]))
+    assert info["pieces_before"] == 2 and info["cavities_filled"] == 1 and info["pieces_after"] == 1
+    assert out.is_watertight and len(out.split(only_watertight=False)) == 1
+    # filled: the solid box from z = -1 to 1.25 (2 x 2 x 2.25); with the cavity it would be 3.375 less
+    assert out.volume == pytest.approx(9.0)
+
+
 def test_unite_pieces_leaves_what_is_not_a_closed_solid(monkeypatch):
     import manifold3d
     from coalesce_lite.stitching import unite_pieces
@@ -485,3 +501,53 @@ def test_stitch_unites_a_capped_part_that_runs_into_the_joint():
     assert out.seams == plain.seams and out.caps == plain.caps            # uniting adds no seam
     with pytest.raises(ValueError, match="unite must be True or False"):
         stitch({"a": a_open}, joint, unite=1)
+
+
+def _ringed_tube(levels, k=16):
+    """A closed tube along z: rings of ``k`` vertices at ``levels``, a fan cap at each end."""
+    angle = 2 * np.pi * np.arange(k) / k
+    rings = [np.stack([np.cos(angle), np.sin(angle), np.full(k, z)], axis=1) for z in levels]
+    verts = np.concatenate(rings + [[[0, 0, levels[0] - 0.1]], [[0, 0, levels[-1] + 0.1]]])
+    bottom, top = len(verts) - 2, len(verts) - 1
+    faces = []
+    for r in range(len(levels) - 1):
+        a, b = r * k, (r + 1) * k
+        for i in range(k):
+            j = (i + 1) % k
+            faces += [[a + i, a + j, b + j], [a + i, b + j, b + i]]
+    last = (len(levels) - 1) * k
+    faces += [[bottom, (i + 1) % k, i] for i in range(k)]
+    faces += [[top, last + i, last + (i + 1) % k] for i in range(k)]
+    mesh = trimesh.Trimesh(verts, faces, process=False)
+    assert mesh.is_watertight and mesh.volume > 0
+    return mesh
+
+
+def test_cut_drops_the_conflicting_loop_whose_part_side_is_largest():
+    # rings at z = -0.9, -0.5, 0, 0.3, 0.5, 0.9: loop "low" at -0.5 closes a part below it,
+    # loop "high" at 0.5 a part above it, loop "wrong" at 0.3 claims everything below it for
+    # its part; the band between -0.5 and 0.3 is then on both sides. "wrong" is the closest
+    # match, so dropping the farthest would keep it and lose "low"
+    levels = (-0.9, -0.5, 0.0, 0.3, 0.5, 0.9)
+    mesh = _ringed_tube(levels)
+    topo = stitching.MeshTopology.of(mesh.vertices, mesh.faces)
+    centre_z = mesh.triangles_center[:, 2]
+
+    def loop(level, part_below):
+        ring = np.arange(16, dtype=np.int64) + 16 * levels.index(level)
+        for candidate in (ring, ring[::-1].copy()):
+            inside, _ = stitching._sides(candidate, topo)
+            if (centre_z[inside].mean() < level) == part_below:
+                return candidate
+
+    def match(joint_loop, name, distance):
+        return LoopMatch(joint_loop, np.arange(16), distance, distance, 1.0, 0, None, name,
+                         np.arange(16))
+
+    loops = [match(loop(-0.5, True), "low", 0.004), match(loop(0.5, False), "high", 0.003),
+             match(loop(0.3, True), "wrong", 0.001)]
+    cut = cut_joint(mesh, LoopMatching(loops, []))
+    assert [m.part for m in cut.loops] == ["low", "high"]
+    assert len(cut.warnings) == 1 and "part 'wrong', loop 0 not stitched" in cut.warnings[0]
+    # kept: the band from -0.5 to 0.5 (4 rings apart: 3 bands of 32 faces)
+    assert len(cut.mesh.faces) == 3 * 32 and cut.removed_faces == len(mesh.faces) - 96

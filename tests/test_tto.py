@@ -274,3 +274,22 @@ def test_patience_stops_after_a_decoder_step_once_the_objective_stalls(shipped):
         tto.test_time_optimize(*args, rounds=2, patience=0)
     with pytest.raises(ValueError, match="tol must be a positive"):
         tto.test_time_optimize(*args, rounds=2, patience=1, tol=0.0)
+
+
+def test_monotone_step_rule_never_raises_the_objective(shipped):
+    net, pp = shipped["mug"]
+    args = (net, pp.points, pp.normals, pp.present)
+    # ten times the paper's transform step: plain Adam overshoots, and h rises on some step
+    wild = {"rounds": 8, "lr_transform": 0.02, "lr_decoder": 1e-3}
+    adam = tto.test_time_optimize(*args, **wild)
+    values = [h["objective"] for h in adam.history] + [adam.objective_after]
+    assert max(np.diff(values)) > 0 and adam.undone == []
+    mono = tto.test_time_optimize(*args, **wild, step_rule="monotone")
+    values = [h["objective"] for h in mono.history] + [mono.objective_after]
+    assert max(np.diff(values)) <= 0.0
+    assert mono.undone and all(0 <= s < 16 for s in mono.undone)
+    assert mono.objective_after <= mono.objective_before
+    # the first step is judged like any other: the same start as plain Adam
+    assert mono.history[0]["objective"] == adam.history[0]["objective"]
+    with pytest.raises(ValueError, match="step_rule"):
+        tto.test_time_optimize(*args, rounds=2, step_rule="line search")

@@ -40,23 +40,37 @@ def _check(kind, category, config):
         raise ValueError(f"config must be one of {list(CONFIGS)}, got {config!r}")
 
 
-def pretrained_path(kind: str, category: str, config: str = "lite") -> Path:
-    """Path of the shipped file for ``(kind, category, config)`` (it may not exist)."""
+def pretrained_path(kind: str, category: str, config: str = "lite", decoder=None) -> Path:
+    """Path of the shipped file for ``(kind, category, config)`` (it may not exist).
+
+    ``decoder`` (``"imnet"`` or ``"local"``, joint networks only) names the file of the joint
+    network with that decoder that ships *besides* the default one,
+    ``joints_<category>_<config>_<decoder>.pt``; :func:`load_pretrained` looks there when the
+    default file has the other decoder.
+    """
     _check(kind, category, config)
-    return FOLDER / f"{kind}_{category}_{config}.pt"
+    if decoder is None:
+        return FOLDER / f"{kind}_{category}_{config}.pt"
+    from ..checkpoint import DECODERS
+    if kind != "joints":
+        raise ValueError(f"decoder applies to the joint networks only (kind 'joints'), got kind {kind!r}")
+    if decoder not in DECODERS:
+        raise ValueError(f"decoder must be one of {list(DECODERS)} or None, got {decoder!r}")
+    return FOLDER / f"{kind}_{category}_{config}_{decoder}.pt"
 
 
 def available() -> list:
-    """``(kind, category, config)`` of every shipped file."""
+    """``(kind, category, config)`` of every shipped file; ``(kind, category, config, decoder)``
+    for a joint network shipped besides the default one (:func:`pretrained_path`)."""
     out = []
     for path in sorted(FOLDER.glob("*.pt")):
         parts = path.stem.split("_")
-        if len(parts) == 3:
+        if len(parts) in (3, 4):
             out.append(tuple(parts))
     return out
 
 
-def load_pretrained(kind: str, category: str, config: str = "lite", *, device="cpu"):
+def load_pretrained(kind: str, category: str, config: str = "lite", *, decoder=None, device="cpu"):
     """Load a shipped network.
 
     Parameters
@@ -67,6 +81,11 @@ def load_pretrained(kind: str, category: str, config: str = "lite", *, device="c
     category : {"chair", "mug"}
     config : {"lite", "paper"}
         Only ``"lite"`` networks are shipped.
+    decoder : {None, "imnet", "local"}
+        Joint networks only. None: the default joint network (the decoder that connects
+        better on held-out shapes, ``README.md`` of this folder); ``"imnet"``: the paper's
+        IM-NET decoder, ``"local"``: the decoder that also sees local part features,
+        whichever of the two files holds it.
     device : str or torch.device
 
     Returns
@@ -85,14 +104,26 @@ def load_pretrained(kind: str, category: str, config: str = "lite", *, device="c
         a damaged file.
     """
     path = pretrained_path(kind, category, config)
+    if decoder is not None:
+        pretrained_path(kind, category, config, decoder)          # checks kind and decoder
+        if path.exists():
+            model, meta = load_checkpoint(path, kind=kind, category=category, config=config, device=device)
+            if meta.get("decoder", "imnet") == decoder:
+                return model, meta
+        path = pretrained_path(kind, category, config, decoder)
     if not path.exists():
         have = ", ".join("/".join(k) for k in available()) or "none"
         how = (f"'coalesce-lite train {kind} --category {category}'" if kind in KINDS else
                "the commands in coalesce_lite/pretrained/README.md")
-        raise CheckpointError(f"no pretrained {kind} network for {category!r} ({config}) ships "
+        what = kind if decoder is None else f"{kind} ({decoder} decoder)"
+        raise CheckpointError(f"no pretrained {what} network for {category!r} ({config}) ships "
                               f"with this package (shipped: {have}); train one with {how}")
     if kind in KINDS:
-        return load_checkpoint(path, kind=kind, category=category, config=config, device=device)
+        model, meta = load_checkpoint(path, kind=kind, category=category, config=config, device=device)
+        if decoder is not None and meta.get("decoder", "imnet") != decoder:
+            raise CheckpointError(f"{str(path)!r} holds a network with the {meta.get('decoder', 'imnet')!r} "
+                                  f"decoder, not {decoder!r}")
+        return model, meta
     model, meta = load_checkpoint(path, kind="joints", category=category, config=config, device=device)
     if meta.get("baseline") != kind:
         raise CheckpointError(f"{str(path)!r} holds the {meta.get('baseline') or 'method'!r} "
