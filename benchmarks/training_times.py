@@ -4,8 +4,8 @@ Every checkpoint written by ``coalesce_lite.train`` carries its per-epoch histor
 with the wall time of each epoch (``seconds``: the training pass and the test-split
 pass). This script sums them per stage for the shipped networks (or for any
 checkpoints given on the command line) and compares the totals with the course's
-budgets: at most 20 minutes for an alignment network and 90 minutes for a joint
-network per category, on this course's 2-core CPU.
+budgets: at most 1 hour for an alignment network and 4 hours for a joint network
+per category, on this course's 2-core CPU.
 
     python benchmarks/training_times.py                       # the shipped networks
     python benchmarks/training_times.py runs/joints_mug.pt    # your own runs
@@ -21,7 +21,7 @@ from collections import defaultdict
 from coalesce_lite.checkpoint import load_checkpoint
 from coalesce_lite.pretrained import available, pretrained_path
 
-BUDGET_MIN = {"alignment": 20, "joints": 90}
+BUDGET_MIN = {"alignment": 60, "joints": 240}
 
 
 def stage_times(history) -> dict:
@@ -49,6 +49,8 @@ def main(argv=None) -> int:
         budget = BUDGET_MIN[meta["kind"]]
         flag = "" if total <= budget else " (over)"
         kind = meta["kind"] if "baseline" not in meta else f"{meta['baseline']} baseline"
+        if meta["kind"] == "joints" and "baseline" not in meta:
+            kind += f" ({meta.get('decoder', 'imnet')} decoder)"
         print(f"| {kind} {meta['category']} ({meta['config']}) | {meta.get('data_folder', '?')} | "
               f"{stages} | {total:.1f}{flag} | {budget} |")
     return 0

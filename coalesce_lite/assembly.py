@@ -18,8 +18,9 @@
 5. **optimise** (``tto_rounds > 0``): test-time optimisation of the part
    transforms and the decoder (:func:`coalesce_lite.tto.test_time_optimize`,
    on a copy of the network), the part meshes follow their points; with step
-   sizes a tenth (transforms) and 0.3 (decoder) of the paper's, chosen on
-   training shapes (:data:`TTO_DEFAULTS`): the paper's made the results worse;
+   sizes a tenth (transforms) and 0.3 (decoder) of the paper's, and steps that
+   raise the objective undone, chosen on training shapes (:data:`TTO_DEFAULTS`):
+   the paper's made the results worse;
 6. **optimised joint**: extraction with the optimised network;
 7. **stitch** the part meshes and the joint into one mesh
    (:func:`coalesce_lite.stitching.stitch`: seams, caps, then the exact union of
@@ -358,11 +359,13 @@ def parts_from(category: str, sources) -> dict:
 
 _TTO_OPTIONS = ("lr_transform", "lr_decoder", "betas", "lam", "n", "schedule", "patience", "tol",
                 "step_rule")
-#: The TTO step sizes ``assemble`` uses unless told otherwise: a tenth of the paper's for the
-#: transforms (0.002) and 0.3 of its 1e-4 for the decoder. Chosen on *training* shapes by
-#: ``benchmarks/tto_validation.py`` (lowest mean stitched Chamfer distance over 4 chairs and 4 mugs
-#: under gt and jitter: 0.164 x10^-3, against 0.353 with the paper's pair; results/tto_validation.md).
-TTO_DEFAULTS = {"lr_transform": LITE_TTO.lr_transform, "lr_decoder": LITE_TTO.lr_decoder}
+#: The TTO settings ``assemble`` uses unless told otherwise: a tenth of the paper's step for the
+#: transforms (0.002), 0.3 of its 1e-4 for the decoder, and steps that raise h undone. Chosen on
+#: *training* shapes by ``benchmarks/tto_validation.py`` (``results/tto_validation.md``: stitched
+#: Chamfer distance x10^3 over 3 chairs and 3 mugs under gt and jitter 0.096 and 0.187, against
+#: 0.24 and 0.25 with the paper's steps; skipping TTO scored 0.076 and 0.189).
+TTO_DEFAULTS = {"lr_transform": LITE_TTO.lr_transform, "lr_decoder": LITE_TTO.lr_decoder,
+                "step_rule": LITE_TTO.step_rule}
 
 
 def tto_settings(options=None) -> dict:

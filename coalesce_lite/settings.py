@@ -156,5 +156,6 @@ class TTOSettings:
 #: The paper's settings (section 3.3 and the authors' code).
 PAPER_TTO = TTOSettings()
 #: What ``assemble`` uses with the lite networks: a tenth of the paper's transform step and 0.3 of
-#: its decoder step, chosen on training shapes (``benchmarks/tto_validation.py``).
-LITE_TTO = TTOSettings(lr_transform=2e-4, lr_decoder=3e-5)
+#: its decoder step, steps that raise h undone, chosen on training shapes
+#: (``benchmarks/tto_validation.py``, ``results/tto_validation.md``).
+LITE_TTO = TTOSettings(lr_transform=2e-4, lr_decoder=3e-5, step_rule="monotone")

@@ -94,8 +94,10 @@ def test_shipped_baselines_load_with_their_settings():
         assert whole.frame == "object" and meta["baseline"] == "whole" and meta["settings"]["alpha"] == 0
         uneroded, meta = load_pretrained("uneroded", category)
         assert uneroded.frame == "joint" and meta["baseline"] == "uneroded"
-        joints, method = load_pretrained("joints", category)
-        assert meta["settings"]["epochs"] == method["settings"]["epochs"]      # the same budget
+        # the same budget as the paper's (IM-NET) joint network, trained on the same data
+        joints, method = load_pretrained("joints", category, decoder="imnet")
+        assert meta["settings"]["epochs"] == method["settings"]["epochs"]
+        assert meta["data_folder"] == method["data_folder"] + "_uneroded"
     with pytest.raises(ValueError, match="kind must be one of .*'whole'"):
         load_pretrained("thin", "mug")
 

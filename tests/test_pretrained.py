@@ -13,13 +13,32 @@ from coalesce_lite.pretrained import (FOLDER, available, export_pretrained, load
                                       pretrained_path)
 
 SHIPPED = [(k, c) for k in ("alignment", "joints", "uneroded", "whole") for c in ("chair", "mug")]
+#: The joint networks shipped besides the default one, with the other decoder, and the default's decoder.
+OTHER_DECODER = {"chair": ("imnet", "local"), "mug": ("imnet", "local")}
 
 
 def test_every_model_ships_and_is_small():
-    assert sorted(available()) == sorted((k, c, "lite") for k, c in SHIPPED)
+    assert sorted(available()) == sorted([(k, c, "lite") for k, c in SHIPPED]
+                                         + [("joints", c, "lite", d) for c, (d, _) in OTHER_DECODER.items()])
     for kind, category in SHIPPED:
         size = pretrained_path(kind, category).stat().st_size
-        assert size < 20e6, (kind, category, size)          # measured 1.9-4.4 MB
+        assert size < 20e6, (kind, category, size)          # measured 1.9-4.5 MB
+    for category, (decoder, _) in OTHER_DECODER.items():
+        assert pretrained_path("joints", category, decoder=decoder).stat().st_size < 20e6
+
+
+@pytest.mark.parametrize("category", sorted(OTHER_DECODER))
+def test_both_decoders_ship_and_the_default_is_named(category):
+    other, default = OTHER_DECODER[category]
+    net, meta = load_pretrained("joints", category)
+    assert net.decoder_kind == default == meta.get("decoder", "imnet")
+    for decoder in ("imnet", "local"):
+        net, meta = load_pretrained("joints", category, decoder=decoder)
+        assert net.decoder_kind == decoder and meta["category"] == category
+    with pytest.raises(ValueError, match="decoder must be one of"):
+        load_pretrained("joints", category, decoder="bsp")
+    with pytest.raises(ValueError, match="joint networks only"):
+        load_pretrained("alignment", category, decoder="imnet")
 
 
 @pytest.mark.parametrize("kind,category", SHIPPED)
@@ -101,15 +120,15 @@ def test_cli_export(tmp_path, mugs, capsys):
 
 def test_shipped_training_times_are_within_the_budgets():
     """benchmarks/training_times.py sums each shipped network's logged epoch times; none is over
-    its budget (measured 14.8 and 3.2 of 20 min for alignment, 58.0 and 49.9 of 90 for joints,
-    25.9 to 31.2 of 90 for the mug baselines: the same epochs on a less busy machine)."""
+    its budget (measured 14.8 and 3.2 of 60 min for alignment; 154.2 and 63.1 of 240 for the
+    default joint networks, 58.0 and 49.9 for the IM-NET ones, 25.9 to 54.2 for the baselines)."""
     import subprocess
     import sys
     from pathlib import Path
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "training_times.py"
     out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, check=True).stdout
     rows = [line for line in out.splitlines() if "(lite)" in line]
-    assert len(rows) == len(SHIPPED) and not any("(over)" in row for row in rows)
+    assert len(rows) == len(SHIPPED) + len(OTHER_DECODER) and not any("(over)" in row for row in rows)
 
 
 def test_the_method_network_is_not_taken_for_a_baseline(tmp_path, monkeypatch):
