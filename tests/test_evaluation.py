@@ -203,7 +203,8 @@ def test_jitter_aligns_and_takes_extra_methods():
     def truth(parts, originals, inp):
         calls.append((sorted(parts), sorted(originals)))
         # the method's placement, not the jittered input: aligned parts differ from inp.parts
-        assert not np.allclose(parts["body"].vertices, inp.parts["body"].vertices)
+        # (compared by centroid: the assembled body lost the slivers that erosion cut off it)
+        assert not np.allclose(parts["body"].vertices.mean(axis=0), inp.parts["body"].vertices.mean(axis=0))
         return inp.ground_truth
 
     result = evaluate_protocol("mug", "jitter", count=1, methods={"truth": truth}, **SMALL)

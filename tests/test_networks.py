@@ -374,11 +374,11 @@ def test_default_network_is_bit_for_bit_the_previous_one(chairs):
             net(moved, normals, present, q).sum().backward()
             grads.append(moved.grad)
         assert torch.equal(*grads)
-    state, meta = read_checkpoint(pretrained_path("joints", "chair"))
+    state, meta = read_checkpoint(pretrained_path("joints", "chair", decoder="imnet"))
     assert "decoder" not in meta                          # written before the field existed
     old = previous.JointSynthesisNet(meta["part_names"], meta["config"], frame=meta["frame"])
     old.load_state_dict(state)
-    shipped, _ = load_pretrained("joints", "chair")
+    shipped, _ = load_pretrained("joints", "chair", decoder="imnet")
     assert shipped.decoder_kind == "imnet"
     with torch.no_grad():
         assert torch.equal(old.eval()(points, normals, present, q), shipped(points, normals, present, q))
