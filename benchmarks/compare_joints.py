@@ -18,7 +18,8 @@ Run from the repository root, with the virtual environment active::
     python benchmarks/compare_joints.py --category mug --count 4 shipped=shipped
 
 This is how ``coalesce_lite/pretrained/README.md`` picks the shipped joint network: the one
-that joins more shapes of the trained-on families (fewer mean pieces on a tie).
+that joins more shapes of the trained-on families (on a tie: fewer mean pieces, then the higher loop
+reach).
 """
 from __future__ import annotations
 
@@ -87,7 +88,6 @@ def main(argv=None) -> None:
     parser.add_argument("--families", default="classic", help="comma-separated (default: %(default)s)")
     parser.add_argument("--count", type=int, default=10, help="held-out shapes per family")
     parser.add_argument("--json", default=None, metavar="FILE")
-    parser.add_argument("--markdown", default=None, metavar="FILE", help="also write the table, with the command")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     labels = data_gen.PART_NAMES[args.category]
@@ -103,14 +103,6 @@ def main(argv=None) -> None:
             lines.append(summary_line(name, family, rows, labels))
             print(lines[-1], flush=True)
     print("\n".join(lines))
-    if args.markdown:
-        import sys
-        command = "python benchmarks/compare_joints.py " + " ".join(sys.argv[1:] if argv is None else argv)
-        with open(args.markdown, "w") as f:
-            f.write(f"`{command}`\n\nHeld-out shapes (seeds 4, 9, ...), eroded parts at their true placement "
-                    f"(`gt`), `assemble` defaults otherwise. *joined*: one piece joined by seams; *reach*: the "
-                    f"raw joint's loop reach per part label; CD: stitched Chamfer distance x 10^3.\n\n"
-                    + "\n".join(lines) + "\n")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(everything, f, indent=1)

@@ -34,6 +34,7 @@ import trimesh
 from ._checks import check_labels, check_mesh, check_positive_int, check_seed, check_tau
 from .surface import boundary_distance, sample_surface, segmentation_boundary
 from .topology import MeshTopology, topology, weld_vertices
+from .settings import MIN_FRAGMENT
 
 __all__ = ["PartPoints", "erode", "erode_points", "boundary_loops", "drop_fragments", "MIN_POINTS", "MIN_EXTENT",
            "MIN_FRAGMENT"]
@@ -42,8 +43,6 @@ __all__ = ["PartPoints", "erode", "erode_points", "boundary_loops", "drop_fragme
 MIN_POINTS = 32
 #: ... and a kept bounding box whose mean extent exceeds this fraction of the diagonal.
 MIN_EXTENT = 0.01
-#: :func:`drop_fragments`: pieces of an eroded part with less than this share of its area are debris.
-MIN_FRAGMENT = 0.005
 #: Finest refinement allowed near the cut (the face count grows like 1 / edge_length).
 MIN_EDGE_LENGTH = 0.001
 

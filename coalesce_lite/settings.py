@@ -26,7 +26,7 @@ from dataclasses import asdict, dataclass
 
 __all__ = ["ModelConfig", "PAPER", "LITE", "CONFIGS", "TTOSettings", "PAPER_TTO", "LITE_TTO",
            "PART_NAMES", "N_POINTS", "N_LOCAL", "N_SURFACE", "N_MATCH", "LAMBDA", "ALPHA", "DEFAULT_TAU",
-           "REACH_THRESHOLD", "N_CHAMFER", "N_CHAMFER_TABLES"]
+           "REACH_THRESHOLD", "N_CHAMFER", "N_CHAMFER_TABLES", "MIN_FRAGMENT"]
 
 
 # ----------------------------------------------------------------------------- data
@@ -48,6 +48,9 @@ ALPHA = 0.2
 #: names a category string stands for (``JointSynthesisNet("mug")``). The generator
 #: (``data_gen.PART_NAMES``) uses the same names; a test checks that the two agree.
 PART_NAMES = {"chair": ("back", "seat", "leg", "arm"), "mug": ("body", "handle")}
+#: ``erosion.drop_fragments``: pieces of an eroded part with less than this share of its area are
+#: debris (slivers that erosion cut off), dropped before assembly.
+MIN_FRAGMENT = 0.005
 #: Erosion radius per category (paper: 0.05 for chairs and mugs, 0.025 for airplanes).
 DEFAULT_TAU = {"chair": 0.05, "mug": 0.05, "airplane": 0.025}
 

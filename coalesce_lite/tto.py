@@ -625,20 +625,17 @@ def test_time_optimize(net, points, normals, present, *, rounds: int = ROUNDS,
                 phase = "transform"
             else:                                # decoder moves, transforms frozen
                 placed, z = encode()
-                if monotone:
-                    with torch.no_grad():
-                        h_now = float(_match_l1(model, placed, z, nrm, part, point, lam))
-                    if h_now > before_t[0]:
-                        _restore(before_t[1])    # the transform step raised h: undo it
-                        shrink["transform"] *= 0.5
-                        undone.append(step - 1)
-                        placed, z = encode()
-                    before_d = (None, _saved(opt_d))
                 for p in decoder_params:
                     p.requires_grad_(True)
                 loss = _match_l1(model, placed.detach(), z.detach(), nrm, part, point, lam)
+                if monotone and float(loss.detach()) > before_t[0]:
+                    _restore(before_t[1])        # the transform step raised h: undo it
+                    shrink["transform"] *= 0.5
+                    undone.append(step - 1)
+                    placed, z = encode()
+                    loss = _match_l1(model, placed.detach(), z.detach(), nrm, part, point, lam)
                 if monotone:
-                    before_d = (float(loss.detach()), before_d[1])
+                    before_d = (float(loss.detach()), _saved(opt_d))
                 opt_d.zero_grad(set_to_none=True)
                 loss.backward()
                 opt_d.step()

@@ -104,13 +104,10 @@ def load_pretrained(kind: str, category: str, config: str = "lite", *, decoder=N
         a damaged file.
     """
     path = pretrained_path(kind, category, config)
-    if decoder is not None:
-        pretrained_path(kind, category, config, decoder)          # checks kind and decoder
-        if path.exists():
-            model, meta = load_checkpoint(path, kind=kind, category=category, config=config, device=device)
-            if meta.get("decoder", "imnet") == decoder:
-                return model, meta
-        path = pretrained_path(kind, category, config, decoder)
+    if decoder is not None:                  # the file shipped besides the default, else the default
+        other = pretrained_path(kind, category, config, decoder)   # checks kind and decoder
+        if other.exists():
+            path = other
     if not path.exists():
         have = ", ".join("/".join(k) for k in available()) or "none"
         how = (f"'coalesce-lite train {kind} --category {category}'" if kind in KINDS else
