@@ -73,7 +73,7 @@ import numpy as np
 import trimesh
 
 from ._checks import check_device, check_positive_int, check_seed
-from .metrics import loop_distances, loop_gaps
+from .metrics import loop_distances, loop_gaps, piece_labels
 from .nn import check_network
 from .settings import LITE_TTO, N_LOCAL, N_POINTS
 from .erosion import boundary_loops, drop_fragments
@@ -141,7 +141,9 @@ class Assembly:
         """The connected pieces of :attr:`mesh`, largest first, and the parts each one holds.
 
         A watertight result can still be several closed pieces (a part capped apart from its
-        joint, a joint sheet on its own): this says which.
+        joint, a joint sheet on its own): this says which. The pieces are those of
+        :func:`coalesce_lite.metrics.piece_count` (faces over shared edges, coincident
+        vertices welded), so ``len(result.pieces()) == piece_count(result.mesh)``.
 
         Returns
         -------
@@ -154,7 +156,7 @@ class Assembly:
         mesh = self.mesh
         if len(mesh.faces) == 0:
             return []
-        labels = trimesh.graph.connected_component_labels(mesh.face_adjacency, node_count=len(mesh.faces))
+        labels = piece_labels(mesh)
         vertex_piece = np.full(len(mesh.vertices), -1)
         vertex_piece[np.asarray(mesh.faces).ravel()] = np.repeat(labels, 3)
         tree = cKDTree(np.asarray(mesh.vertices))

@@ -96,6 +96,9 @@ def _parser() -> argparse.ArgumentParser:
     train.add_argument("--decoder", default="imnet", choices=["imnet", "local"],
                        help="joints: the decoder (default: %(default)s, the paper's IM-NET; local "
                             "also sees features of the part points near each query)")
+    train.add_argument("--lr-schedule", default=None, choices=["step", "constant"],
+                       help="alignment: the learning rate, step (a tenth for the last quarter of "
+                            "the epochs; the default) or constant (the paper's)")
     train.add_argument("--seed", type=int, default=0, help="(default: %(default)s)")
     train.add_argument("--device", default="cpu", help="torch device (default: %(default)s)")
     train.add_argument("--threads", type=int, default=1,
@@ -376,8 +379,11 @@ def _train(args) -> int:
                     or args.decoder != "imnet"):
                 raise ValueError("--queries, --alpha, --frame and --decoder apply to joints only")
             epochs = args.epochs[0] if args.epochs else train.DEFAULT_ALIGNMENT_EPOCHS
-            run = train.train_alignment(dataset, epochs=epochs, **common)
+            run = train.train_alignment(dataset, epochs=epochs,
+                                        lr_schedule=args.lr_schedule or "step", **common)
         else:
+            if args.lr_schedule is not None:
+                raise ValueError("--lr-schedule applies to alignment only")
             if args.epochs is not None and len(args.epochs) != 3:
                 raise ValueError(f"--epochs takes three counts for joints (pretrain mse full), "
                                  f"got {args.epochs}")

@@ -50,7 +50,7 @@ from .surface import boundary_distance, sample_surface, segmentation_boundary
 
 __all__ = ["JointVolume", "joint_volume_points", "eroded_occupancy", "iou",
            "chamfer_distance", "light_field_distance",
-           "piece_count", "is_joined", "loop_reach", "loop_distances", "loop_gaps", "REACH_THRESHOLD"]
+           "piece_count", "piece_labels", "is_joined", "loop_reach", "loop_distances", "loop_gaps", "REACH_THRESHOLD"]
 
 N_SURFACE = 65536        # surface samples that decide which interior points are eroded-part material
 
@@ -316,6 +316,36 @@ def _face_pieces(vertices, faces) -> np.ndarray:
     return connected_components(graph, directed=False)[1]
 
 
+def piece_labels(mesh) -> np.ndarray:
+    """The piece of every face, as :func:`piece_count` counts them.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        (V, 3) vertices, (F, 3) faces.
+
+    Returns
+    -------
+    (F,) int64
+        Labels ``0 .. piece_count(mesh) - 1``; faces with one label form one piece.
+
+    Raises
+    ------
+    ValueError
+        ``mesh`` not a Trimesh, or with NaN or infinite vertices.
+
+    Examples
+    --------
+    >>> import trimesh
+    >>> a, b = trimesh.creation.box(), trimesh.creation.box()
+    >>> _ = b.apply_translation([2.0, 0, 0])
+    >>> np.bincount(piece_labels(trimesh.util.concatenate([a, b]))).tolist()   # faces per piece
+    [12, 12]
+    """
+    mesh = _check_trimesh(mesh, "mesh", allow_empty=True)
+    return np.asarray(_face_pieces(mesh.vertices, mesh.faces), dtype=np.int64)
+
+
 def piece_count(mesh) -> int:
     """The connected pieces of a mesh's surface: faces joined over shared edges, coincident vertices welded.
 
@@ -362,8 +392,7 @@ def piece_count(mesh) -> int:
     >>> piece_count(trimesh.util.concatenate([a, b]))                  # touching over edges: welded
     1
     """
-    mesh = _check_trimesh(mesh, "mesh", allow_empty=True)
-    labels = _face_pieces(mesh.vertices, mesh.faces)
+    labels = piece_labels(mesh)
     return int(labels.max()) + 1 if len(labels) else 0
 
 

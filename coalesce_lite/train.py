@@ -79,11 +79,13 @@ from .training_data import N_TARGET, REPEAT_BARS, AlignmentData, JointData, open
 
 __all__ = ["train_alignment", "train_joints", "TrainResult", "alignment_loss",
            "reconstruction_loss", "mean_transform", "make_point_decoder", "pretrain_lr",
-           "query_count", "full_lr", "DEFAULT_ALIGNMENT_EPOCHS", "DEFAULT_JOINT_EPOCHS", "TRAINING_STAGES", "STAGES",
+           "query_count", "full_lr", "alignment_lr", "ALIGNMENT_SCHEDULES", "DEFAULT_ALIGNMENT_EPOCHS", "DEFAULT_JOINT_EPOCHS", "TRAINING_STAGES", "STAGES",
            "INDEX_CACHE_BYTES"]
 
 #: Alignment epochs by default (paper: 200); 14.9 min for 800 chairs here (pretrained/README.md).
 DEFAULT_ALIGNMENT_EPOCHS = 20
+#: Learning-rate schedules of :func:`train_alignment` (:func:`alignment_lr`).
+ALIGNMENT_SCHEDULES = ("step", "constant")
 #: (pretrain, mse, full) epochs by default (paper: 100, 80, 80): the shipped networks' first run,
 #: 40 min for 800 chairs and 50 min for 2000 mugs here, on a shared machine (pretrained/README.md).
 DEFAULT_JOINT_EPOCHS = (1, 2, 10)
@@ -177,6 +179,24 @@ def full_lr(epoch: int, epochs: int) -> float:
     return FULL_LR if 4 * epoch < 3 * max(1, epochs) else FULL_LR_MIN
 
 
+def alignment_lr(epoch: int, epochs: int, lr: float = 1e-3, schedule: str = "step") -> float:
+    """Alignment learning rate: ``lr``, a tenth of it for the last quarter of ``epochs`` (``"step"``).
+
+    ``"constant"`` keeps ``lr`` throughout (the paper's Adam at 1e-3, and the
+    networks trained before the step was added).
+
+    >>> [alignment_lr(e, 8) for e in (0, 5, 6, 7)]
+    [0.001, 0.001, 0.0001, 0.0001]
+    >>> alignment_lr(7, 8, schedule="constant")
+    0.001
+    """
+    if schedule not in ALIGNMENT_SCHEDULES:
+        raise ValueError(f"schedule must be one of {list(ALIGNMENT_SCHEDULES)}, got {schedule!r}")
+    if schedule == "constant" or 4 * epoch < 3 * max(1, epochs):
+        return lr
+    return lr / 10
+
+
 def _epoch_seed(seed: int, epoch: int) -> int:
     return int(np.random.SeedSequence([seed, epoch]).generate_state(1)[0])
 
@@ -227,7 +247,8 @@ def _resume_state(resume, kind, category, config, data_hash, settings, device):
         raise CheckpointError(f"checkpoint {str(resume)!r} holds no training state to resume "
                               f"(it was not written by coalesce_lite.train)")
     old = meta.get("settings", {})
-    for key, want in settings.items():
+    for key in sorted(set(settings) | set(old)):      # a key only one run has differs too
+        want = settings.get(key)
         if key != "epochs" and old.get(key) != want:
             raise CheckpointError(f"checkpoint {str(resume)!r} was trained with {key} = "
                                   f"{old.get(key)!r}, this run asks for {want!r}; resume with "
@@ -398,7 +419,7 @@ def _alignment_epoch(model, data, batch_size, seed, epoch, device, optimizer, ba
 
 def train_alignment(data, *, config="lite", epochs=DEFAULT_ALIGNMENT_EPOCHS, batch_size=8, lr=1e-3,
                     seed=0, device="cpu", out=None, resume=None, progress=True,
-                    repeat_bars=REPEAT_BARS, index_cache=True) -> TrainResult:
+                    repeat_bars=REPEAT_BARS, index_cache=True, lr_schedule="step") -> TrainResult:
     """Train the part alignment network on a training dataset.
 
     Parameters
@@ -414,6 +435,10 @@ def train_alignment(data, *, config="lite", epochs=DEFAULT_ALIGNMENT_EPOCHS, bat
     lr : float, default 1e-3 (paper; Adam)
     seed : int
     device : str or torch.device
+    lr_schedule : {"step", "constant"}, default "step"
+        ``"step"``: ``lr`` and a tenth of it for the last quarter of the
+        epochs (:func:`alignment_lr`); ``"constant"``: ``lr`` throughout,
+        as in the paper.
     out : str or Path, optional
         Checkpoint file, rewritten after every epoch; the losses go to
         ``out.with_suffix(".csv")``. None: nothing is written.
@@ -459,12 +484,15 @@ def train_alignment(data, *, config="lite", epochs=DEFAULT_ALIGNMENT_EPOCHS, bat
     batch_size, seed, device = _check_common(config, batch_size, seed, device)
     epochs = check_positive_int(epochs, "epochs")
     lr = check_positive_float(lr, "lr")
+    alignment_lr(0, epochs, lr, lr_schedule)             # checks lr_schedule
     out = _out_path(out)
     dataset = open_training_dataset(data)
     train_data = AlignmentData(dataset, "train", repeat_bars=repeat_bars)
     test_data = AlignmentData(dataset, "test") if dataset.test_indices else None
     settings = {"epochs": epochs, "batch_size": batch_size, "lr": lr, "seed": seed,
                 "repeat_bars": int(repeat_bars), "loss": "point-to-point L2"}
+    if lr_schedule != "constant":          # absent for the constant rate: older runs still resume
+        settings["lr_schedule"] = lr_schedule
 
     with _fork_rng(device), _index_memo(index_cache):
         torch.manual_seed(seed)
@@ -489,13 +517,16 @@ def train_alignment(data, *, config="lite", epochs=DEFAULT_ALIGNMENT_EPOCHS, bat
         for epoch in bar:
             t0 = time.perf_counter()
             torch.manual_seed(_epoch_seed(seed, epoch))
+            epoch_lr = alignment_lr(epoch, epochs, lr, lr_schedule)
+            for group in optimizer.param_groups:
+                group["lr"] = epoch_lr
             model.train()
             train_loss = _alignment_epoch(model, train_data, batch_size, seed, epoch, device,
                                           optimizer, f"epoch {epoch + 1}", progress)
             model.eval()
             test_loss = None if test_data is None else _alignment_epoch(
                 model, test_data, batch_size, seed, epoch, device, None, "test", progress)
-            row = {"epoch": epoch + 1, "lr": lr, "train_loss": train_loss, "test_loss": test_loss,
+            row = {"epoch": epoch + 1, "lr": epoch_lr, "train_loss": train_loss, "test_loss": test_loss,
                    "seconds": round(time.perf_counter() - t0, 3)}
             log.epoch_done(row, model, {"optimizer": optimizer.state_dict()})
             bar.set_postfix(loss=f"{train_loss:.3g}")

@@ -43,7 +43,8 @@ __all__ = ["PART_COLORS", "JOINT_COLOR", "MESH_COLOR", "BACKGROUND", "CAMERAS", 
            "part_color", "render_shape", "render_parts", "render_assembly", "render_mesh",
            "render_points", "render_samples", "show_grid", "save_png", "assembly_panels", "assembly_figure",
            "network_inputs", "field_slice", "plot_field_slices", "crop_mesh", "joint_close_up", "box_camera",
-           "pipeline_figure"]
+           "pipeline_figure", "interactive_available", "interactive_plotter", "interactive_view",
+           "INTERACTIVE_BACKENDS"]
 
 #: RGB floats in [0, 1] for every part name of the course (ShapeNet-part names).
 #: A mug's ``body`` and an airplane's ``body`` share a colour.
@@ -455,7 +456,8 @@ def assembly_panels(result, inputs=None, *, category=None, size=(360, 360)):
     titles.append("after test-time optimisation")
     closed = bool(result.mesh.is_watertight)
     images.append(render_mesh(result.mesh, loops=not closed, size=size, camera=category))
-    pieces = int(result.mesh.body_count)
+    from .metrics import piece_count
+    pieces = piece_count(result.mesh)
     pieces = "one piece" if pieces == 1 else f"{pieces} pieces"
     titles.append(f"stitched: watertight, {pieces}" if closed else f"stitched: {pieces}, holes in black")
     return images, titles
@@ -729,6 +731,150 @@ def save_png(image_or_figure, path) -> Path:
         raise ValueError(f"cannot create folder {str(path.parent)!r}: {err}") from None
     atomic_write(path, write)
     return path
+
+
+# ----------------------------------------------------------------------------- interactive view
+
+#: The pyvista notebook backends :func:`interactive_view` accepts: ``"html"`` embeds a
+#: self-contained page (vtk.js renders in the browser, no server needed), ``"client"``
+#: and ``"server"`` run a trame server in the kernel (local JupyterLab).
+INTERACTIVE_BACKENDS = ("html", "client", "server")
+_INSTALL_HINT = ("the interactive view needs pyvista's trame backends: pip install -e "
+                 "\".[interactive]\" (or pip install \"pyvista[jupyter]\"); the static pictures "
+                 "need nothing more")
+
+
+def interactive_available() -> bool:
+    """Whether pyvista's trame backends are installed, so :func:`interactive_view` can run.
+
+    >>> isinstance(interactive_available(), bool)
+    True
+    """
+    try:
+        from pyvista.jupyter import registered_jupyter_backends
+    except ImportError:                                   # older pyvista: trame checked directly
+        import importlib.util
+        return importlib.util.find_spec("trame") is not None
+    return "html" in {b.name for b in registered_jupyter_backends()}
+
+
+def _interactive_pieces(shape) -> list:
+    """``[(mesh, rgb)]`` of an Assembly (parts and joint), a dict of parts, or one mesh."""
+    if hasattr(shape, "parts") and hasattr(shape, "joint_mesh"):
+        parts = shape.parts or shape.stages.get("aligned", {})
+        pieces = [(m, part_color(n)) for n, m in sorted(_check_parts(parts, True).items())]
+        if len(shape.joint_mesh.faces):
+            pieces.append((check_mesh(shape.joint_mesh, "joint"), JOINT_COLOR))
+    elif isinstance(shape, trimesh.Trimesh):
+        pieces = [(check_mesh(shape, "mesh"), MESH_COLOR)]
+    elif isinstance(shape, dict):
+        pieces = [(m, part_color(n)) for n, m in sorted(_check_parts(shape).items())]
+    else:
+        raise ValueError(f"shape must be an Assembly, a dict of part meshes or a trimesh.Trimesh, "
+                         f"got {type(shape).__name__}")
+    if not pieces:
+        raise ValueError("nothing to show: the shape has no faces")
+    return pieces
+
+
+def interactive_plotter(shape, *, category=None, size=(640, 480)) -> pv.Plotter:
+    """A pyvista plotter holding ``shape`` in the course's colours, for an interactive view.
+
+    Parameters
+    ----------
+    shape : Assembly, dict of str to trimesh.Trimesh, or trimesh.Trimesh
+        An :class:`~coalesce_lite.assembly.Assembly` shows its assembled parts (coloured
+        by name) and its joint (:data:`JOINT_COLOR`).
+    category : {"chair", "mug"}, optional
+        The starting camera; guessed from the part names.
+    size : (int, int)
+        Width and height in pixels.
+
+    Returns
+    -------
+    pyvista.Plotter
+        Not yet shown (``plotter.show(jupyter_backend=...)``, ``plotter.export_html(path)``).
+    """
+    size = _check_size(size)
+    pieces = _interactive_pieces(shape)
+    if category is not None and category not in CAMERAS:
+        raise ValueError(f"unknown category {category!r}: use one of {sorted(CAMERAS)}")
+    if category is None:
+        names = shape.parts if hasattr(shape, "parts") else shape if isinstance(shape, dict) else {}
+        category = _category_of(names)
+    p = pv.Plotter(notebook=True, window_size=list(size))
+    p.set_background(BACKGROUND)
+    for mesh, rgb in pieces:
+        p.add_mesh(_polydata(mesh), color=tuple(rgb), smooth_shading=True, ambient=0.3,
+                   diffuse=0.7, specular=0.1)
+    p.camera_position = _camera(category, np.concatenate([m.vertices for m, _ in pieces]), category)
+    return p
+
+
+def interactive_view(shape, *, category=None, size=(640, 480), backend="html", html=None):
+    """A rotatable 3-D view of a shape in JupyterLab, next to the static pictures.
+
+    Needs the optional ``interactive`` extra (pyvista's trame backends; check with
+    :func:`interactive_available`); the static renders of this module need nothing
+    more, and the course works without it.
+
+    Parameters
+    ----------
+    shape : Assembly, dict of str to trimesh.Trimesh, or trimesh.Trimesh
+        As in :func:`interactive_plotter`.
+    category : {"chair", "mug"}, optional
+    size : (int, int)
+    backend : {"html", "client", "server"}, default "html"
+        ``"html"``: a self-contained page rendered by vtk.js in the browser (it also works
+        in an exported notebook); ``"client"``/``"server"``: a trame server in the kernel.
+    html : str or Path, optional
+        Also write the view as a standalone ``.html`` file (opens in any browser), atomically.
+
+    Returns
+    -------
+    IPython.display.HTML (``"html"``: the page in an iframe) or the widget of pyvista's
+    ``show`` (``"client"``, ``"server"``); display it as a cell's last value.
+
+    Raises
+    ------
+    ImportError
+        The trame backends are not installed (the message says what to install).
+    ValueError
+        Bad shape, category, size, backend or html path.
+
+    Examples
+    --------
+    >>> if interactive_available():                              # doctest: +SKIP
+    ...     interactive_view(assemble(parts, "chair"), html="chair.html")
+    """
+    if backend not in INTERACTIVE_BACKENDS:
+        raise ValueError(f"backend must be one of {list(INTERACTIVE_BACKENDS)}, got {backend!r}")
+    if html is not None:
+        html = Path(html)
+        if html.suffix.lower() != ".html" or html.is_dir():
+            raise ValueError(f"html must be a file path ending in .html, got {str(html)!r}")
+    p = interactive_plotter(shape, category=category, size=size)      # checks the shape first
+    if not interactive_available():
+        p.close()
+        raise ImportError(_INSTALL_HINT)
+    if html is None and backend != "html":
+        return p.show(jupyter_backend=backend, return_viewer=True)
+    exporter = p.trame if hasattr(p, "trame") else p            # pyvista >= 0.49 moved it to trame
+    page = exporter.export_html(None).getvalue()
+    p.close()
+    if html is not None:
+        html.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(html, lambda f: f.write(page.encode("utf-8")))
+    if backend != "html":
+        return interactive_view(shape, category=category, size=size, backend=backend)
+    import warnings
+    from html import escape
+    from IPython.display import HTML
+    width, height = _check_size(size)
+    with warnings.catch_warnings():           # IPython suggests IFrame, which cannot take a srcdoc
+        warnings.simplefilter("ignore", UserWarning)
+        return HTML(f'<iframe srcdoc="{escape(page)}" width="{width}" height="{height}" '
+                    f'style="border: 0"></iframe>')
 
 
 # ----------------------------------------------------------------------------- inside a joint network

@@ -243,3 +243,21 @@ def test_connection_of_an_assembly(own_mug):
     aligned, raw = result.stages["aligned"], result.stages["raw_joint"]
     want = {k: float(np.mean(d <= 0.01)) for k, d in loop_distances(aligned, raw).items()}
     assert loop_reach(aligned, raw) == want and all(0.0 < v <= 1.0 for v in want.values())
+
+
+def test_pieces_weld_coincident_vertices_as_piece_count_does():
+    """Two boxes that share a face but index their own copies of its corners: one piece."""
+    from coalesce_lite.assembly import Assembly
+    from coalesce_lite.metrics import piece_count
+    a, b = trimesh.creation.box(), trimesh.creation.box()
+    b.apply_translation([1.0, 0.0, 0.0])
+    a.apply_translation([0.0, 0.0, 0.0])
+    mesh = trimesh.util.concatenate([a, b])                    # not merged: 16 vertices
+    apart = trimesh.util.concatenate([a, b.copy().apply_translation([3.0, 0.0, 0.0])])
+    for m, want in ((mesh, 1), (apart, 2)):
+        result = Assembly(mesh=m, joint_mesh=trimesh.Trimesh(), transforms={}, stages={},
+                          timings={}, warnings=[], parts={"seat": a})
+        pieces = result.pieces()
+        assert len(pieces) == piece_count(m) == want
+        assert sum(n for n, _ in pieces) == len(m.faces) and ["seat"] in [h for _, h in pieces]
+    assert mesh.body_count == 2                                # trimesh's count does not weld

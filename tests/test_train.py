@@ -174,6 +174,18 @@ def test_alignment_deterministic_and_resumes_exactly(tmp_path, mugs):
         train_alignment(other, resume=tmp_path / "run.pt", **kw)
 
 
+def test_alignment_step_schedule_drops_the_rate_for_the_last_quarter(tmp_path, mugs):
+    kw = dict(epochs=4, batch_size=2, seed=1, progress=False)
+    step = train_alignment(mugs, out=tmp_path / "step.pt", **kw)
+    assert [r["lr"] for r in step.history] == [1e-3, 1e-3, 1e-3, 1e-4]
+    flat = train_alignment(mugs, lr_schedule="constant", **kw)
+    assert [r["lr"] for r in flat.history] == [1e-3] * 4
+    assert _losses(flat.history[:3]) == _losses(step.history[:3])   # the same run until the drop
+    assert flat.history[3]["train_loss"] != step.history[3]["train_loss"]
+    with pytest.raises(CheckpointError, match="lr_schedule = 'step', this run asks for None"):
+        train_alignment(mugs, resume=tmp_path / "step.pt", lr_schedule="constant", **kw)
+
+
 def test_joints_three_stages_deterministic_and_resume(tmp_path, mugs, chairs):
     kw = dict(batch_size=2, seed=0, progress=False)
     ref = train_joints(mugs, epochs=(1, 1, 2), out=tmp_path / "ref.pt", **kw)
@@ -239,6 +251,7 @@ def test_pretraining_learns(mugs):
     (dict(seed=-3), "seed"),
     (dict(device="toaster"), "device must be a torch device"),
     (dict(index_cache="yes"), "index_cache must be True or False"),
+    (dict(lr_schedule="cosine"), "schedule must be one of"),
 ])
 def test_bad_alignment_arguments(mugs, kwargs, message):
     with pytest.raises(ValueError, match=message):

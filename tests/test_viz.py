@@ -374,3 +374,34 @@ def test_pipeline_figure_draws_a_box_per_stage():
     plt.close(fig)
     with pytest.raises(ValueError, match="triples"):
         viz.pipeline_figure([("a", "b")])
+
+
+# ----------------------------------------------------------------------------- interactive view
+
+def test_interactive_plotter_holds_every_piece_in_its_colour(seat_back):
+    parts = {"seat": seat_back.part_mesh("seat"), "back": seat_back.part_mesh("back")}
+    joint = trimesh.creation.box(extents=(0.1, 0.1, 0.1))
+    result = SimpleNamespace(parts=parts, joint_mesh=joint, stages={})
+    p = viz.interactive_plotter(result, size=(320, 240))
+    colours = sorted(tuple(np.round(a.prop.color.float_rgb, 2)) for a in p.actors.values())
+    want = sorted(tuple(np.round(c, 2)) for c in (viz.part_color("seat"), viz.part_color("back"),
+                                                  viz.JOINT_COLOR))
+    assert colours == want and tuple(p.window_size) == (320, 240)
+    p.close()
+    assert len(viz.interactive_plotter(joint).actors) == 1                 # a bare mesh: one actor
+
+
+def test_interactive_view_refuses_bad_input_and_says_what_to_install(seat_back, monkeypatch, tmp_path):
+    mesh = trimesh.creation.icosphere()
+    with pytest.raises(ValueError, match="backend must be one of"):
+        viz.interactive_view(mesh, backend="webgl")
+    with pytest.raises(ValueError, match="ending in .html"):
+        viz.interactive_view(mesh, html=tmp_path / "view.png")
+    with pytest.raises(ValueError, match="shape must be an Assembly"):
+        viz.interactive_view([mesh])
+    with pytest.raises(ValueError, match="unknown category"):
+        viz.interactive_view(mesh, category="table")
+    monkeypatch.setattr(viz, "interactive_available", lambda: False)        # as without the extra
+    with pytest.raises(ImportError, match=r"pip install -e \".\[interactive\]\""):
+        viz.interactive_view(mesh, html=tmp_path / "view.html")
+    assert not (tmp_path / "view.html").exists()
