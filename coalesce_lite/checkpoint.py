@@ -52,6 +52,7 @@ import torch
 from data_gen.io import atomic_write
 
 from ._checks import check_device   # re-exported: checkpoint.check_device
+from .settings import DECODERS      # re-exported: checkpoint.DECODERS
 
 __all__ = ["CheckpointError", "save_checkpoint", "load_checkpoint", "read_checkpoint",
            "make_model", "check_device", "FORMAT", "FORMAT_VERSION", "KINDS", "CONFIGS", "DECODERS"]
@@ -60,8 +61,7 @@ FORMAT = "coalesce_lite-checkpoint"
 FORMAT_VERSION = 1
 KINDS = ("alignment", "joints")
 CONFIGS = ("lite", "paper")
-#: Decoder kinds of joint networks (``coalesce_lite.nn.joint.DECODERS``); metadata key ``decoder``.
-DECODERS = ("imnet", "local")
+# DECODERS: the decoder kinds of joint networks (metadata key ``decoder``), from coalesce_lite.settings.
 REQUIRED = ("kind", "category", "part_names", "config")
 _PLAIN = (str, int, float, bool, type(None))
 

@@ -25,7 +25,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 __all__ = ["ModelConfig", "PAPER", "LITE", "CONFIGS", "TTOSettings", "PAPER_TTO", "LITE_TTO",
-           "PART_NAMES", "N_POINTS", "N_LOCAL", "N_SURFACE", "N_MATCH", "LAMBDA", "ALPHA", "DEFAULT_TAU",
+           "PART_NAMES", "DECODERS", "N_POINTS", "N_LOCAL", "N_SURFACE", "N_MATCH", "LAMBDA", "ALPHA", "DEFAULT_TAU",
            "REACH_THRESHOLD", "N_CHAMFER", "N_CHAMFER_TABLES", "MIN_FRAGMENT"]
 
 
@@ -48,6 +48,11 @@ ALPHA = 0.2
 #: names a category string stands for (``JointSynthesisNet("mug")``). The generator
 #: (``data_gen.PART_NAMES``) uses the same names; a test checks that the two agree.
 PART_NAMES = {"chair": ("back", "seat", "leg", "arm"), "mug": ("body", "handle")}
+
+#: Decoder kinds of the joint synthesis network (``JointSynthesisNet(decoder=...)``, the
+#: ``decoder`` key of a checkpoint's metadata): the paper's IM-NET decoder, or the local decoder
+#: (IM-NET that also sees features of the part points near each query).
+DECODERS = ("imnet", "local")
 #: ``erosion.drop_fragments``: pieces of an eroded part with less than this share of its area are
 #: debris (slivers that erosion cut off), dropped before assembly.
 MIN_FRAGMENT = 0.005

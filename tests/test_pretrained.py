@@ -120,7 +120,7 @@ def test_cli_export(tmp_path, mugs, capsys):
 
 def test_shipped_training_times_are_within_the_budgets():
     """benchmarks/training_times.py sums each shipped network's logged epoch times; none is over
-    its budget (measured 14.8 and 3.2 of 60 min for alignment; 154.2 and 63.1 of 240 for the
+    its budget (measured 45.7 and 56.0 of 60 min for alignment; 154.2 and 63.1 of 240 for the
     default joint networks, 58.0 and 49.9 for the IM-NET ones, 25.9 to 54.2 for the baselines)."""
     import subprocess
     import sys
@@ -139,3 +139,34 @@ def test_the_method_network_is_not_taken_for_a_baseline(tmp_path, monkeypatch):
         load_pretrained("whole", "mug")
     with pytest.raises(CheckpointError, match="no pretrained uneroded network"):
         load_pretrained("uneroded", "mug")
+
+
+# measured with the shipped networks on held-out seeds 4, 9, ..., 79 (16 shapes), 2026-12-19: mean
+# translation error and mean relative scale error, then the limits asserted (about 1.25-1.5x the
+# measurement; the networks shipped before, trained on classic shapes only, measured 0.0144 / 3.7 %,
+# 0.0386 / 11.4 %, 0.0109 / 2.9 % and 0.0303 / 4.9 % on the same shapes, and fail every translation limit)
+ALIGNMENT_QUALITY = [
+    ("chair", "classic", (0.0097, 0.028), (0.012, 0.040)),
+    ("chair", "round_seat", (0.0078, 0.022), (0.012, 0.033)),
+    ("mug", "classic", (0.0063, 0.020), (0.0090, 0.030)),
+    ("mug", "conical", (0.0078, 0.015), (0.012, 0.023)),
+]
+
+
+@pytest.mark.parametrize("category, family, measured, limits", ALIGNMENT_QUALITY)
+def test_shipped_alignment_places_held_out_parts(category, family, measured, limits):
+    from coalesce_lite.erosion import erode_points
+    from coalesce_lite.nn.alignment import normalize_parts
+    net = load_pretrained("alignment", category)[0]
+    t_err, s_err = [], []
+    for seed in range(4, 80, 5):                       # seed % 5 == 4: in no training split
+        shape = data_gen.generate(category, seed, family=family)
+        pp = erode_points(shape.mesh, shape.face_labels, shape.part_names, seed=seed)
+        x, t_true, s_true = normalize_parts(pp.points, pp.present)
+        present = torch.from_numpy(pp.present)
+        with torch.no_grad():
+            t, s = net(x[None].float(), torch.from_numpy(pp.normals)[None], present[None])
+        t_err.append(float((t[0] - t_true).norm(dim=-1)[present].mean()))
+        s_err.append(float(((s[0] - s_true).abs() / s_true)[present].mean()))
+    assert np.mean(t_err) < limits[0], f"{category} {family}: translation error {np.mean(t_err):.4f}"
+    assert np.mean(s_err) < limits[1], f"{category} {family}: scale error {np.mean(s_err):.4f}"

@@ -68,7 +68,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .._checks import check_positive_int, check_seed
-from ..settings import CONFIGS as SETTINGS_CONFIGS, PART_NAMES
+from ..settings import CONFIGS as SETTINGS_CONFIGS, DECODERS, PART_NAMES
 from .pointnet2 import make_encoder
 
 __all__ = ["CONFIGS", "FRAMES", "DECODERS", "LOCAL_DECODER", "JointSynthesisNet", "IMNetDecoder",
@@ -84,9 +84,8 @@ CONFIGS = SETTINGS_CONFIGS
 #: Coordinate frames of the decoder (``JointSynthesisNet(frame=...)``).
 FRAMES = ("joint", "object")
 
-#: Decoder kinds (``JointSynthesisNet(decoder=...)``): the paper's IM-NET decoder, or
-#: :class:`LocalDecoder` (IM-NET that also sees features of the part points near each query).
-DECODERS = ("imnet", "local")
+# DECODERS (the paper's IM-NET decoder, or LocalDecoder: IM-NET that also sees features of the part
+# points near each query) comes from coalesce_lite.settings, which the checkpoints also read.
 
 #: Sizes of the local decoder per config (``ModelConfig.local_k``, ``local_width``,
 #: ``local_radius``): ``k`` nearest centres per present part, ``width`` of the messages and of
