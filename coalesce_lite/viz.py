@@ -341,6 +341,19 @@ def _render_pieces(pieces, category, *, loops_width=5.0, title=None, size=(480, 
     return _finish(p, cpos, title)
 
 
+def _coloured(parts, joint=None) -> list:
+    """``[(mesh, rgb)]``: the parts in their colours (by name), then the joint in :data:`JOINT_COLOR`."""
+    pieces = [(m, part_color(n)) for n, m in sorted(_check_parts(parts, True).items())]
+    if joint is not None:
+        if not isinstance(joint, trimesh.Trimesh):
+            raise ValueError(f"joint must be a trimesh.Trimesh or None, got {type(joint).__name__}")
+        if len(joint.faces):
+            pieces.append((check_mesh(joint, "joint"), JOINT_COLOR))
+    if not pieces:
+        raise ValueError("nothing to render: every part and the joint are empty")
+    return pieces
+
+
 def render_assembly(parts, joint=None, *, loops=False, title=None, size=(480, 480), camera=None,
                     category=None) -> np.ndarray:
     """Render placed parts coloured by name and a synthesised joint in :data:`JOINT_COLOR`.
@@ -371,14 +384,7 @@ def render_assembly(parts, joint=None, *, loops=False, title=None, size=(480, 48
     >>> result = assemble(parts, "mug")                                 # doctest: +SKIP
     >>> img = render_assembly(result.parts, result.joint_mesh)            # doctest: +SKIP
     """
-    pieces = [(m, part_color(n), loops) for n, m in sorted(_check_parts(parts, True).items())]
-    if joint is not None:
-        if not isinstance(joint, trimesh.Trimesh):
-            raise ValueError(f"joint must be a trimesh.Trimesh or None, got {type(joint).__name__}")
-        if len(joint.faces):
-            pieces.append((check_mesh(joint, "joint"), JOINT_COLOR, loops))
-    if not pieces:
-        raise ValueError("nothing to render: every part and the joint are empty")
+    pieces = [(m, rgb, loops) for m, rgb in _coloured(parts, joint)]
     if category is not None and category not in CAMERAS:
         raise ValueError(f"unknown category {category!r}: use one of {sorted(CAMERAS)}")
     return _render_pieces(pieces, category or _category_of(parts), title=title, size=size, camera=camera)
@@ -761,20 +767,13 @@ def interactive_available() -> bool:
 def _interactive_pieces(shape) -> list:
     """``[(mesh, rgb)]`` of an Assembly (parts and joint), a dict of parts, or one mesh."""
     if hasattr(shape, "parts") and hasattr(shape, "joint_mesh"):
-        parts = shape.parts or shape.stages.get("aligned", {})
-        pieces = [(m, part_color(n)) for n, m in sorted(_check_parts(parts, True).items())]
-        if len(shape.joint_mesh.faces):
-            pieces.append((check_mesh(shape.joint_mesh, "joint"), JOINT_COLOR))
-    elif isinstance(shape, trimesh.Trimesh):
-        pieces = [(check_mesh(shape, "mesh"), MESH_COLOR)]
-    elif isinstance(shape, dict):
-        pieces = [(m, part_color(n)) for n, m in sorted(_check_parts(shape).items())]
-    else:
-        raise ValueError(f"shape must be an Assembly, a dict of part meshes or a trimesh.Trimesh, "
-                         f"got {type(shape).__name__}")
-    if not pieces:
-        raise ValueError("nothing to show: the shape has no faces")
-    return pieces
+        return _coloured(shape.parts or shape.stages.get("aligned", {}), shape.joint_mesh)
+    if isinstance(shape, trimesh.Trimesh):
+        return [(check_mesh(shape, "mesh"), MESH_COLOR)]
+    if isinstance(shape, dict):
+        return _coloured(shape)
+    raise ValueError(f"shape must be an Assembly, a dict of part meshes or a trimesh.Trimesh, "
+                     f"got {type(shape).__name__}")
 
 
 def interactive_plotter(shape, *, category=None, size=(640, 480)) -> pv.Plotter:
@@ -857,16 +856,16 @@ def interactive_view(shape, *, category=None, size=(640, 480), backend="html", h
     if not interactive_available():
         p.close()
         raise ImportError(_INSTALL_HINT)
-    if html is None and backend != "html":
-        return p.show(jupyter_backend=backend, return_viewer=True)
-    exporter = p.trame if hasattr(p, "trame") else p            # pyvista >= 0.49 moved it to trame
-    page = exporter.export_html(None).getvalue()
-    p.close()
+    page = None
+    if html is not None or backend == "html":
+        exporter = p.trame if hasattr(p, "trame") else p        # pyvista >= 0.49 moved it to trame
+        page = exporter.export_html(None).getvalue()
     if html is not None:
         html.parent.mkdir(parents=True, exist_ok=True)
         atomic_write(html, lambda f: f.write(page.encode("utf-8")))
     if backend != "html":
-        return interactive_view(shape, category=category, size=size, backend=backend)
+        return p.show(jupyter_backend=backend, return_viewer=True)
+    p.close()
     import warnings
     from html import escape
     from IPython.display import HTML
