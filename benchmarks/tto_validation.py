@@ -42,9 +42,9 @@ from coalesce_lite.tto import LR_DECODER, LR_TRANSFORM
 #: step and 0.3 of its decoder step.
 VARIANTS = (
     ("no TTO", 0, {}),
-    ("paper", 25, {"lr_transform": LR_TRANSFORM, "lr_decoder": LR_DECODER}),
+    ("paper", 25, {"lr_transform": LR_TRANSFORM, "lr_decoder": LR_DECODER, "step_rule": "adam"}),
     ("paper, monotone", 25, {"lr_transform": LR_TRANSFORM, "lr_decoder": LR_DECODER, "step_rule": "monotone"}),
-    ("lite", 25, {"lr_transform": 2e-4, "lr_decoder": 3e-5}),
+    ("lite", 25, {"lr_transform": 2e-4, "lr_decoder": 3e-5, "step_rule": "adam"}),
     ("lite, monotone", 25, {"lr_transform": 2e-4, "lr_decoder": 3e-5, "step_rule": "monotone"}),
     ("lite, monotone, patience 3", 25, {"lr_transform": 2e-4, "lr_decoder": 3e-5, "step_rule": "monotone",
                                         "patience": 3}),

@@ -6,7 +6,8 @@ Stitching has four steps and three checks and repairs of the result:
    directed boundary loop ``S`` of each eroded part, a closed edge path ``T``
    on the joint mesh that follows it.
 2. **Cutting** (:func:`cut_joint`): the joint mesh is split along the
-   matched joint loops and the side inside the parts is dropped (below).
+   matched joint loops and the side inside the parts is dropped; where the
+   joint surface runs on past a loop, a short extra cut separates the sides.
 3. **Blending** (:func:`blend_joint`): a least-squares (Poisson) deformation
    of the cut joint that keeps its edge vectors and pulls its loop vertices
    onto the part loops; the parts are not changed.
@@ -36,9 +37,9 @@ matching and cutting share; all mesh connectivity here (half-edges, loops, fans,
 closedness) is :mod:`coalesce_lite.topology`'s.
 
 On the 20 + 20 held-out shapes of ``benchmarks/bench_stitching.py`` (shipped
-networks, 128^3 joints) all 40 outputs are watertight, manifold and enclose a
-positive volume; seams close 115 of the mugs' 126 part loops and 172 of the
-chairs' 248, the rest are capped.
+networks, 128^3 joints, ground-truth placement) all 40 outputs are watertight,
+manifold and enclose a positive volume; seams close 113 of the mugs' 115 part
+loops and 217 of the chairs' 236, the rest are capped.
 
 The distance between a part-loop point ``p`` and a joint vertex ``q`` is the
 supplement's
@@ -58,8 +59,19 @@ loop and back to ``S[r]``) move over joint-mesh edges: among the current
 joint vertex and its 1-ring pick the one closest to the target under ``D``,
 and repeat from there while that strictly lowers ``D`` (the authors' code takes
 one such step per part vertex; repeating it lets a sparse part loop be
-followed over a fine joint mesh too).  Every vertex moved to is appended to
-the walk, so consecutive walk vertices share a joint edge.  The walk is given
+followed over a fine joint mesh too).  Greedy descent can be caught where the
+joint surface dips away between the walk and its target (a groove, the inner
+corner of a joint round a seat's edge): every neighbour is farther, the
+walk stays put and the part loop runs on without it.  So where the walk ends
+farther than :data:`JUMP_DISTANCE` (0.02) from its target and the joint
+vertex closest to the target is less than half as far, it goes there along
+the shortest joint-edge path (:meth:`JointGraph.path`); a walk whose end is
+not next to its start is closed the same way.  On the ten held-out gt
+chairs of ``results/`` this let the seat's long loop (round the back, the
+rear legs and the arms: 700-2200 vertices) be followed where every start
+used to be caught, and took the chairs joined by seams from 5 to 7 of 10
+(9 of 10 with the extra cut of :func:`cut_joint`).  Every vertex moved to
+is appended to the walk, so consecutive walk vertices share a joint edge.  The walk is given
 up when a target ends farther than ``max_distance`` (Euclidean) from its
 joint vertex, or when it does not come back to (or next to) its first vertex.
 A closed walk that crosses itself is split into simple cycles (each time a
@@ -87,7 +99,7 @@ from .topology import MeshTopology, lowest_copies
 __all__ = ["LoopMatch", "LoopMatching", "JointGraph", "match_loop", "match_loops", "loop_cost",
            "CutJoint", "cut_joint", "blend_joint", "ring_faces", "StitchResult", "stitch",
            "is_manifold", "cap_holes", "intersecting_pairs", "self_intersections", "unite_pieces",
-           "MAX_DISTANCE", "MIN_COVERAGE"]
+           "MAX_DISTANCE", "MIN_COVERAGE", "JUMP_DISTANCE", "LEAK_LIMIT"]
 
 _EMPTY = np.zeros(0, dtype=np.int64)
 
@@ -100,6 +112,14 @@ MAX_DISTANCE = 0.1
 #: A joint loop following less of its part loop than this (LoopMatch.coverage) is not a match: good
 #: matches measure 0.6-0.99, the stray walks that only touch the part loop 0.06-0.55.
 MIN_COVERAGE = 0.55
+#: Where the greedy walk ends farther than this from its target part vertex while the joint vertex
+#: closest to that target is less than half as far, the walk was caught in a dent of the surface: it
+#: jumps there along the shortest joint-edge path.  The part loops of the shipped networks' chairs lie
+#: within 0.006-0.022 of their joints, and joint edges at 128^3 are about 0.008 long.
+JUMP_DISTANCE = 0.02
+#: A loop whose cut does not separate the joint is still cut along when a minimum cut of at most this
+#: times the loop's own length separates its part side (:func:`cut_joint`).
+LEAK_LIMIT = 0.5
 
 
 def loop_cost(p, n_p, q, n_q) -> np.ndarray:
@@ -297,6 +317,7 @@ class JointGraph:
         self.vertices = verts
         self.tree = cKDTree(verts[used])
         self._lists = None
+        self._csr = None
 
     def lists(self):
         """Vertices, normals (lists of 3-lists of floats) and 1-rings (list of lists), made once."""
@@ -304,6 +325,28 @@ class JointGraph:
             self._lists = (self.vertices.tolist(), self.normals.tolist(),
                            [self.neighbours[a:b].tolist() for a, b in zip(self.indptr[:-1], self.indptr[1:])])
         return self._lists
+
+    def path(self, a: int, b: int, limit: float):
+        """The shortest edge path from ``a`` to ``b`` (without ``a``, ending at ``b``), or None.
+
+        Edges weigh their Euclidean length; paths longer than ``limit`` are not searched.
+        """
+        if self._csr is None:
+            from scipy.sparse import csr_matrix
+            a_, b_ = self.edges[:, 0], self.edges[:, 1]
+            w = np.linalg.norm(self.vertices[a_] - self.vertices[b_], axis=1) + 1e-12
+            n = len(self.vertices)
+            self._csr = csr_matrix((np.concatenate([w, w]), (np.concatenate([a_, b_]), np.concatenate([b_, a_]))),
+                                   shape=(n, n))
+        from scipy.sparse.csgraph import dijkstra
+        dist, pred = dijkstra(self._csr, indices=int(a), return_predecessors=True, limit=float(limit))
+        if not np.isfinite(dist[b]):
+            return None
+        route, v = [], int(b)
+        while v != a:
+            route.append(v)
+            v = int(pred[v])
+        return route[::-1]
 
     def adjacent(self, a: int, b: int) -> bool:
         """Whether vertices ``a`` and ``b`` share a (welded) edge."""
@@ -403,13 +446,27 @@ def _walk(sv, sn, joint: JointGraph, r: int, max_distance: float):
         x, y, z = verts[current]
         dx, dy, dz = x - px, y - py, z - pz
         dist = sqrt(dx * dx + dy * dy + dz * dz)
+        if dist > JUMP_DISTANCE:            # caught in a dent: jump to the closest vertex, along the edges
+            near = joint.closest(sv[t], sn[t])
+            gap = float(np.linalg.norm(joint.vertices[near] - sv[t]))
+            route = joint.path(current, near, 4.0 * dist + JUMP_DISTANCE) if gap < 0.5 * dist else None
+            if route:
+                walk.extend(route)
+                targets.extend([t] * len(route))
+                current, dist = near, gap
         if dist > max_distance:
             return (f"the walk from part-loop vertex {r} ended {dist:.3g} away from part-loop vertex {t} "
                     f"(> max_distance {max_distance:g})")
+    if walk[-1] != walk[0] and not joint.adjacent(walk[-1], walk[0]):
+        # close the walk along the edges when its ends are near
+        gap = float(np.linalg.norm(joint.vertices[walk[-1]] - joint.vertices[walk[0]]))
+        route = joint.path(walk[-1], walk[0], 4.0 * gap + JUMP_DISTANCE) if gap < max_distance else None
+        if not route:
+            return f"the walk from part-loop vertex {r} did not come back to its first joint vertex"
+        walk.extend(route)
+        targets.extend([r] * len(route))
     if walk[-1] == walk[0] and len(walk) > 1:
         walk, targets = walk[:-1], targets[:-1]
-    elif not joint.adjacent(walk[-1], walk[0]):
-        return f"the walk from part-loop vertex {r} did not come back to its first joint vertex"
     cycle = _largest_cycle(walk, targets)
     if cycle is None:
         return f"the walk from part-loop vertex {r} has no cycle of three or more joint vertices"
@@ -627,15 +684,83 @@ def _loop_numbers(matching: LoopMatching) -> list:
     return out
 
 
-def _cut_conflict(topo: MeshTopology, loops: list, sides: list):
-    """Face components after cutting along ``loops``, and the loops touching a component on both sides."""
+def _cut_conflict(topo: MeshTopology, loops: list, sides: list, extra=()):
+    """Face components after cutting along ``loops`` (and the edges ``extra``), and the loops
+    touching a component on both sides."""
     cut = {(min(a, b), max(a, b)) for _, _, loop in loops
            for a, b in zip(loop.tolist(), np.roll(loop, -1).tolist())}
+    cut.update(extra)
     comp, _ = topo.face_components(sorted(cut))
     inner = [set(comp[s[0]].tolist()) for s in sides]
     outer = [set(comp[s[1]].tolist()) for s in sides]
     both = set().union(*inner) & set().union(*outer) if sides else set()
     return comp, [k for k in range(len(loops)) if (inner[k] | outer[k]) & both]
+
+
+def _leak_cut(joint: JointGraph, loops: list, sides: list, extra: set):
+    """Edges that separate the inside of the parts from the outside where the loops alone do not.
+
+    A joint surface can run on over a part's uncut surface and come out again (round a seat's
+    edge, under a resting arm), so that a component after cutting along the loops lies on both
+    sides of them.  There the faces are split by a minimum cut of the dual graph (faces joined
+    over their shared edges, capacity the edge's length): every face on the part side of a loop
+    on the source side, every face on the kept side on the sink side.  Returns the cut's edges
+    (vertex pairs ``a < b``) added to ``extra`` and their total length, or None where a face lies
+    on both sides of the loops (no cut separates them).
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import breadth_first_order, maximum_flow
+    topo, faces, verts = joint.topology, joint.faces, joint.vertices
+    comp, conflict = _cut_conflict(topo, loops, sides, extra)
+    if not conflict:
+        return set(extra), 0.0
+    inner = np.unique(np.concatenate([s[0] for s in sides]))
+    outer = np.unique(np.concatenate([s[1] for s in sides]))
+    both = np.intersect1d(np.unique(comp[inner]), np.unique(comp[outer]))
+    members = np.flatnonzero(np.isin(comp, both))
+    src, snk = np.intersect1d(inner, members), np.intersect1d(outer, members)
+    if len(np.intersect1d(src, snk)):
+        return None
+    cut = {(min(a, b), max(a, b)) for _, _, loop in loops for a, b in zip(loop.tolist(), np.roll(loop, -1).tolist())}
+    cut.update(extra)
+    local = np.full(len(faces), -1, dtype=np.int64)
+    local[members] = np.arange(len(members))
+    f = faces[members]
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    e = np.sort(e, axis=1)
+    owner = np.tile(np.arange(len(members)), 3)
+    n = len(verts)
+    key = e[:, 0] * n + e[:, 1]
+    if cut:
+        c = np.array(sorted(cut), dtype=np.int64)
+        keep = ~np.isin(key, c[:, 0] * n + c[:, 1])
+        key, owner, e = key[keep], owner[keep], e[keep]
+    order = np.argsort(key, kind="stable")
+    key, owner, e = key[order], owner[order], e[order]
+    same = np.flatnonzero(key[1:] == key[:-1])
+    a, b, edge = owner[same], owner[same + 1], e[same]
+    length = np.linalg.norm(verts[edge[:, 0]] - verts[edge[:, 1]], axis=1)
+    unit = float(np.median(length)) if len(length) else 1.0
+    cap = np.maximum(1, np.round(1000.0 * length / unit)).astype(np.int64)
+    m = len(members)
+    s_node, t_node = m, m + 1
+    big = int(cap.sum()) + 1
+    rows = np.concatenate([a, b, np.full(len(src), s_node), local[snk]])
+    cols = np.concatenate([b, a, local[src], np.full(len(snk), t_node)])
+    caps = np.concatenate([cap, cap, np.full(len(src), big), np.full(len(snk), big)])
+    if big >= 2 ** 31:
+        return None
+    graph = coo_matrix((caps.astype(np.int32), (rows, cols)), shape=(m + 2, m + 2)).tocsr()
+    graph.sum_duplicates()
+    flow = maximum_flow(graph, s_node, t_node).flow
+    residual = (graph - flow).tocsr()
+    residual.data = (residual.data > 0).astype(np.int8)
+    residual.eliminate_zeros()
+    reached = np.zeros(m + 2, dtype=bool)
+    reached[breadth_first_order(residual, s_node, directed=True, return_predecessors=False)] = True
+    sever = reached[a] != reached[b]
+    new = {(int(p), int(q)) for p, q in edge[sever]}
+    return set(extra) | new, float(length[sever].sum())
 
 
 def cut_joint(joint_mesh, matching: LoopMatching) -> CutJoint:
@@ -665,8 +790,16 @@ def cut_joint(joint_mesh, matching: LoopMatching) -> CutJoint:
     loop whose part side held 97 % of a chair's joint, and the back's and the
     arms' joint surface went with it).  Each dropped loop then
     gets a second chance, fewest removed faces first: it is put back if the
-    cut stays clean with it, and otherwise skipped with a warning.  Adding a
-    cut only splits components, so the loops kept before stay clean.
+    cut stays clean with it.  Adding a cut only splits components, so the
+    loops kept before stay clean.  The loops still left out are tried once
+    more, in the same order, with an extra cut: where the joint surface runs
+    on past a loop over the part's uncut surface and comes out again (round a
+    seat's edge, under an arm that rests on the seat), a minimum cut of the
+    faces (:func:`_leak_cut`, edges weighed by length) separates every face
+    on the part side of a loop from every face on the kept side.  The loop is
+    cut along when that extra cut is at most :data:`LEAK_LIMIT` (0.5) times
+    the loop's own length (a warning gives its length); the hole it leaves in
+    the joint is capped later.  Otherwise it is skipped with a warning.
 
     Parameters
     ----------
@@ -731,13 +864,35 @@ def cut_joint(joint_mesh, matching: LoopMatching) -> CutJoint:
             break
         bad = max(conflict, key=lambda k: keys[k])
         dropped.append((keys.pop(bad), loops.pop(bad), sides.pop(bad)))
-    # then give every dropped loop a second chance, fewest removed faces first
+    # then give every dropped loop a second chance, fewest removed faces first; where its cut does
+    # not separate the mesh, a short extra cut may (_leak_cut)
+    extra, leaky = set(), []
     for key, (i, m, loop), side in sorted(dropped, key=lambda d: d[0]):
         trial_comp, conflict = _cut_conflict(topo, loops + [(i, m, loop)], sides + [side])
         if conflict:
-            warnings.append(f"part {m.part!r}, loop {number[i]} not stitched: cutting along it does not "
-                            "separate the joint mesh (both sides stay connected)")
+            leaky.append((key, (i, m, loop), side))
             continue
+        loops.append((i, m, loop))
+        sides.append(side)
+        comp = trial_comp
+    for key, (i, m, loop), side in leaky:                # the same order
+        trial_comp, conflict = _cut_conflict(topo, loops + [(i, m, loop)], sides + [side], extra)
+        if conflict:
+            leak = _leak_cut(joint, loops + [(i, m, loop)], sides + [side], extra)
+            own = float(np.linalg.norm(joint.vertices[loop] - joint.vertices[np.roll(loop, -1)], axis=1).sum())
+            if leak is None or leak[1] > LEAK_LIMIT * own:
+                warnings.append(f"part {m.part!r}, loop {number[i]} not stitched: cutting along it does not "
+                                "separate the joint mesh (both sides stay connected)")
+                continue
+            trial_comp, conflict = _cut_conflict(topo, loops + [(i, m, loop)], sides + [side], leak[0])
+            if conflict:                                 # not expected: a minimum cut separates the seeds
+                warnings.append(f"part {m.part!r}, loop {number[i]} not stitched: cutting along it does not "
+                                "separate the joint mesh (both sides stay connected)")
+                continue
+            extra = leak[0]
+            warnings.append(f"part {m.part!r}, loop {number[i]}: the joint surface runs on past it; cut "
+                            f"{leak[1]:.3g} more across the joint to separate the part side (a fan fills "
+                            "the hole that cut leaves)")
         loops.append((i, m, loop))
         sides.append(side)
         comp = trial_comp
@@ -1481,8 +1636,31 @@ def unite_pieces(mesh, *, pairs=None):
     info["united"] = len(united)
     info["pieces_after"] = count - len(united) + bodies
     info["face_origin"] = np.concatenate([kept] + origin)
-    info["self_intersections_after"] = self_intersections(result)
+    info["self_intersections_after"] = _intersections_after(result, len(kept), kept, pairs, labels, links,
+                                                            united)
     return result, info
+
+
+def _intersections_after(result, n_kept: int, kept: np.ndarray, pairs: np.ndarray, labels: np.ndarray,
+                         links: set, united: set) -> int:
+    """``self_intersections(result)`` of :func:`unite_pieces`' output, without testing the kept faces again.
+
+    The kept faces (the first ``n_kept``, input faces ``kept``) are unchanged, so their pairs
+    among themselves are the input's.  A union face lies on an input face of its group, so it
+    can only meet a kept face of a piece that overlapped that group and was left out of the
+    union; only those pieces and the unions are tested.
+    """
+    inside = np.zeros(len(labels), dtype=bool)
+    inside[kept] = True
+    old = pairs[inside[pairs[:, 0]] & inside[pairs[:, 1]]]
+    near = {i if j in united else j for i, j in links if (i in united) != (j in united)}
+    extra = np.flatnonzero(np.isin(labels[kept], sorted(near)))       # positions among the kept faces
+    faces = np.asarray(result.faces, dtype=np.int64)
+    chosen = np.concatenate([extra, np.arange(n_kept, len(faces))])
+    sub = trimesh.Trimesh(result.vertices, faces[chosen], process=False)
+    found = intersecting_pairs(sub)
+    with_union = (found[:, 0] >= len(extra)) | (found[:, 1] >= len(extra))
+    return int(len(old) + with_union.sum())
 
 
 # ----------------------------------------------------------------------------- all the steps

@@ -142,6 +142,84 @@ def test_exact_rim_of_a_cylinder():
         assert m.mean_distance < 0.1 * np.pi / 32 and m.coverage > 0.95
 
 
+def test_walk_jumps_out_of_a_slot_it_is_caught_in(monkeypatch):
+    # Greedy descent stops at the slot's near rim: every neighbour there is farther from the
+    # targets over the slot (down the wall, or back).  The walk jumps to the closest vertex
+    # along the shortest edge path (down the wall, across the floor, up) and closes the loop.
+    bar = trimesh.creation.box((0.6, 0.2, 0.2)).difference(
+        trimesh.creation.box((0.04, 0.4, 0.2)).apply_translation([0.0, 0.0, 0.08]))
+    bar = trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(bar.vertices, bar.faces, 0.01))
+    step, hx, hz, points, normals = 0.0025, 0.305, 0.105, [], []
+    for x in np.arange(-hx, hx, step):
+        points.append([x, 0, hz]), normals.append([0, 0, 1])
+    for z in np.arange(hz, -hz, -step):
+        points.append([hx, 0, z]), normals.append([1, 0, 0])
+    for x in np.arange(hx, -hx, -step):
+        points.append([x, 0, -hz]), normals.append([0, 0, -1])
+    for z in np.arange(-hz, hz, step):
+        points.append([-hx, 0, z]), normals.append([-1, 0, 0])
+    points, normals = np.array(points), np.array(normals, dtype=float)
+    m = match_loop(points, normals, bar)
+    assert m.matched and m.coverage > 0.9
+    graph = stitching.JointGraph(bar)
+    loop = m.joint_loop.tolist()
+    assert all(graph.adjacent(a, b) for a, b in zip(loop, loop[1:] + loop[:1]))
+    assert bar.vertices[loop][:, 2].min() < 0.0                      # it went down into the slot
+    monkeypatch.setattr(stitching, "JUMP_DISTANCE", np.inf)          # greedy alone is caught there
+    stuck = match_loop(points, normals, bar)
+    assert not stuck.matched and "away from part-loop vertex" in stuck.reason
+
+
+def test_cut_separates_a_joint_that_runs_on_past_its_loop(monkeypatch):
+    # A box with a handle from its top to its bottom (genus 1): a belt round the box does not
+    # separate it alone, the handle leaks.  A minimum cut across the handle (its girth
+    # 2 pi 0.015 = 0.094, under LEAK_LIMIT x the belt's 0.8) does; with a tighter limit the
+    # belt is not cut along, as before.
+    handle = trimesh.creation.torus(0.12, 0.015)
+    handle.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    joint = trimesh.creation.box((0.2, 0.2, 0.2)).union(handle.apply_translation([0.1, 0.0, 0.0]))
+    joint = trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(joint.vertices, joint.faces, 0.01))
+    assert joint.is_watertight and joint.euler_number == 0
+    h, u = 0.103, np.linspace(-0.103, 0.103, 80, endpoint=False)
+    zero, out = np.zeros_like(u), np.full_like(u, 0.103)
+    belt = np.concatenate([np.stack(c, axis=1) for c in ((out, u, zero), (-u, out, zero), (-out, -u, zero),
+                                                         (u, -out, zero))])
+    normals = np.round(belt / h)
+    m = match_loop(belt, normals, joint)
+    matching = LoopMatching([LoopMatch(m.joint_loop, m.part_index, m.mean_cost, m.mean_distance, m.coverage,
+                                       m.start, None, "belt", np.arange(len(belt)))], [])
+    cut = cut_joint(joint, matching)
+    assert len(cut.loops) == 1 and "runs on past it" in cut.warnings[0]
+    length = float(cut.warnings[0].split("cut ")[1].split(" ")[0])
+    assert 0.09 < length < 0.1
+    centre = cut.mesh.vertices[cut.mesh.faces].mean(axis=1)
+    in_box = (np.abs(centre[:, 0]) < 0.095) & (np.abs(centre[:, 1]) > 0.02)   # away from the handle
+    assert np.all(centre[in_box, 2] < 0) or np.all(centre[in_box, 2] > 0)    # one side of the belt kept
+    monkeypatch.setattr(stitching, "LEAK_LIMIT", 0.05)
+    assert not cut_joint(joint, matching).loops
+
+
+def test_stitch_sews_a_seat_whose_joint_runs_on_past_its_loop(monkeypatch):
+    # Armchair 9: the seat's long loop (round the back, the rear legs and the resting arms) does
+    # not separate the exact joint alone; the extra cut does, and every part is sewn by a seam.
+    parts, joint, matching = _case("chair", 9)
+    result = stitch(parts, joint, matching=matching)
+    leaks = [w for w in result.warnings if "runs on past it" in w]
+    assert len(leaks) == 1 and leaks[0].startswith("part 'seat'")
+    assert result.stats["pieces_before_union"] == 1 and all(result.seams[name] for name in parts)
+    monkeypatch.setattr(stitching, "LEAK_LIMIT", 0.0)               # no extra cut: the seat is only capped
+    without = stitch(parts, joint, matching=matching)
+    assert without.seams["seat"] == [] and without.stats["pieces_before_union"] == 2
+
+
+def test_shortest_edge_path_on_the_joint_graph():
+    graph = stitching.JointGraph(trimesh.creation.box())
+    route = graph.path(0, 7, limit=10.0)                      # opposite corners of the unit cube
+    assert route[-1] == 7 and 0 not in route and len(route) in (2, 3)
+    assert all(graph.adjacent(a, b) for a, b in zip([0] + route, route))
+    assert graph.path(0, 7, limit=0.5) is None                # longer than the limit: not searched
+
+
 def test_largest_sub_loop_of_a_crossing_walk():
     # 0 1 2 3 1 4 5 (back to 0): the walk crosses itself at 1; sub-loops [1 2 3] and [0 1 4 5]
     loop, index = _largest_cycle([0, 1, 2, 3, 1, 4, 5], [0, 1, 2, 3, 4, 5, 6])
