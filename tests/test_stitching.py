@@ -522,6 +522,26 @@ def test_unite_pieces_overlapping_nested_and_apart():
     assert out is apart and info["pieces_before"] == info["pieces_after"] == 3 and info["groups"] == []
 
 
+def test_unite_pieces_counts_what_is_left_as_a_full_count_does():
+    # The count after a union tests only the union's faces and the pieces left out that overlap
+    # it; the kept pieces' own pairs come from the input.  It must equal a full count.
+    from coalesce_lite.stitching import self_intersections, unite_pieces
+
+    def open_box(at):
+        box = _box(at=at)
+        keep = ~np.all(np.isclose(box.face_normals, [1, 0, 0]), axis=1)
+        return trimesh.Trimesh(box.vertices, box.faces[keep], process=False)
+
+    mesh = trimesh.util.concatenate([
+        _box(), _box(at=(0.5, 0.5, 0.5)),            # closed, overlapping: united
+        open_box((0.3, -0.6, 0.2)),                   # open, overlapping the union: left out, overlap stays
+        open_box((5.0, 0.0, 0.0)), _box(at=(5.5, 0.4, 0.3)),   # kept apart from the union, crossing each other
+    ])
+    out, info = unite_pieces(mesh)
+    assert info["groups"] == [[0, 1]] and len(info["left_alone"]) == 2
+    assert info["self_intersections_after"] == self_intersections(out) > 0
+
+
 def test_unite_pieces_fills_the_cavity_a_union_encloses():
     import manifold3d as mf
     from coalesce_lite.stitching import unite_pieces
