@@ -67,11 +67,11 @@ farther than :data:`JUMP_DISTANCE` (0.02) from its target and the joint
 vertex closest to the target is less than half as far, it goes there along
 the shortest joint-edge path (:meth:`JointGraph.path`); a walk whose end is
 not next to its start is closed the same way.  On the ten held-out gt
-chairs of ``results/`` this let the seat's long loop (round the back, the
-rear legs and the arms: 700-2200 vertices) be followed where every start
-used to be caught, and took the chairs joined by seams from 5 to 7 of 10
-(9 of 10 with the extra cut of :func:`cut_joint`).  Every vertex moved to
-is appended to the walk, so consecutive walk vertices share a joint edge.  The walk is given
+chairs of ``results/``, without the jump every start on the seat's long loop
+(round the back, the rear legs and the arms: 700-2200 vertices) is caught,
+and 5 of the 10 chairs are joined by seams; with it 7 are (9 with the extra
+cut of :func:`cut_joint` as well).  Every vertex moved to is appended to the
+walk, so consecutive walk vertices share a joint edge.  The walk is given
 up when a target ends farther than ``max_distance`` (Euclidean) from its
 joint vertex, or when it does not come back to (or next to) its first vertex.
 A closed walk that crosses itself is split into simple cycles (each time a
