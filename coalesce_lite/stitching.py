@@ -684,20 +684,25 @@ def _loop_numbers(matching: LoopMatching) -> list:
     return out
 
 
-def _cut_conflict(topo: MeshTopology, loops: list, sides: list, extra=()):
-    """Face components after cutting along ``loops`` (and the edges ``extra``), and the loops
-    touching a component on both sides."""
+def _cut_edges(loops: list, extra=()) -> set:
+    """The edges ``(a, b)``, ``a < b``, of the joint loops of ``loops``, and the edges ``extra``."""
     cut = {(min(a, b), max(a, b)) for _, _, loop in loops
            for a, b in zip(loop.tolist(), np.roll(loop, -1).tolist())}
     cut.update(extra)
-    comp, _ = topo.face_components(sorted(cut))
+    return cut
+
+
+def _cut_conflict(topo: MeshTopology, loops: list, sides: list, extra=()):
+    """Face components after cutting along ``loops`` (and the edges ``extra``), and the loops
+    touching a component on both sides."""
+    comp, _ = topo.face_components(sorted(_cut_edges(loops, extra)))
     inner = [set(comp[s[0]].tolist()) for s in sides]
     outer = [set(comp[s[1]].tolist()) for s in sides]
     both = set().union(*inner) & set().union(*outer) if sides else set()
     return comp, [k for k in range(len(loops)) if (inner[k] | outer[k]) & both]
 
 
-def _leak_cut(joint: JointGraph, loops: list, sides: list, extra: set):
+def _leak_cut(joint: JointGraph, loops: list, sides: list, extra: set, comp: np.ndarray):
     """Edges that separate the inside of the parts from the outside where the loops alone do not.
 
     A joint surface can run on over a part's uncut surface and come out again (round a seat's
@@ -706,14 +711,12 @@ def _leak_cut(joint: JointGraph, loops: list, sides: list, extra: set):
     over their shared edges, capacity the edge's length): every face on the part side of a loop
     on the source side, every face on the kept side on the sink side.  Returns the cut's edges
     (vertex pairs ``a < b``) added to ``extra`` and their total length, or None where a face lies
-    on both sides of the loops (no cut separates them).
+    on both sides of the loops (no cut separates them).  ``comp``: the face components after
+    cutting along ``loops`` and ``extra`` (from :func:`_cut_conflict`, which found the conflict).
     """
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import breadth_first_order, maximum_flow
-    topo, faces, verts = joint.topology, joint.faces, joint.vertices
-    comp, conflict = _cut_conflict(topo, loops, sides, extra)
-    if not conflict:
-        return set(extra), 0.0
+    faces, verts = joint.faces, joint.vertices
     inner = np.unique(np.concatenate([s[0] for s in sides]))
     outer = np.unique(np.concatenate([s[1] for s in sides]))
     both = np.intersect1d(np.unique(comp[inner]), np.unique(comp[outer]))
@@ -721,8 +724,7 @@ def _leak_cut(joint: JointGraph, loops: list, sides: list, extra: set):
     src, snk = np.intersect1d(inner, members), np.intersect1d(outer, members)
     if len(np.intersect1d(src, snk)):
         return None
-    cut = {(min(a, b), max(a, b)) for _, _, loop in loops for a, b in zip(loop.tolist(), np.roll(loop, -1).tolist())}
-    cut.update(extra)
+    cut = _cut_edges(loops, extra)
     local = np.full(len(faces), -1, dtype=np.int64)
     local[members] = np.arange(len(members))
     f = faces[members]
@@ -878,7 +880,7 @@ def cut_joint(joint_mesh, matching: LoopMatching) -> CutJoint:
     for key, (i, m, loop), side in leaky:                # the same order
         trial_comp, conflict = _cut_conflict(topo, loops + [(i, m, loop)], sides + [side], extra)
         if conflict:
-            leak = _leak_cut(joint, loops + [(i, m, loop)], sides + [side], extra)
+            leak = _leak_cut(joint, loops + [(i, m, loop)], sides + [side], extra, trial_comp)
             own = float(np.linalg.norm(joint.vertices[loop] - joint.vertices[np.roll(loop, -1)], axis=1).sum())
             if leak is None or leak[1] > LEAK_LIMIT * own:
                 warnings.append(f"part {m.part!r}, loop {number[i]} not stitched: cutting along it does not "
@@ -1636,16 +1638,15 @@ def unite_pieces(mesh, *, pairs=None):
     info["united"] = len(united)
     info["pieces_after"] = count - len(united) + bodies
     info["face_origin"] = np.concatenate([kept] + origin)
-    info["self_intersections_after"] = _intersections_after(result, len(kept), kept, pairs, labels, links,
-                                                            united)
+    info["self_intersections_after"] = _intersections_after(result, kept, pairs, labels, links, united)
     return result, info
 
 
-def _intersections_after(result, n_kept: int, kept: np.ndarray, pairs: np.ndarray, labels: np.ndarray,
+def _intersections_after(result, kept: np.ndarray, pairs: np.ndarray, labels: np.ndarray,
                          links: set, united: set) -> int:
     """``self_intersections(result)`` of :func:`unite_pieces`' output, without testing the kept faces again.
 
-    The kept faces (the first ``n_kept``, input faces ``kept``) are unchanged, so their pairs
+    The kept faces (the first ``len(kept)`` of ``result``, input faces ``kept``) are unchanged, so their pairs
     among themselves are the input's.  A union face lies on an input face of its group, so it
     can only meet a kept face of a piece that overlapped that group and was left out of the
     union; only those pieces and the unions are tested.
@@ -1656,7 +1657,7 @@ def _intersections_after(result, n_kept: int, kept: np.ndarray, pairs: np.ndarra
     near = {i if j in united else j for i, j in links if (i in united) != (j in united)}
     extra = np.flatnonzero(np.isin(labels[kept], sorted(near)))       # positions among the kept faces
     faces = np.asarray(result.faces, dtype=np.int64)
-    chosen = np.concatenate([extra, np.arange(n_kept, len(faces))])
+    chosen = np.concatenate([extra, np.arange(len(kept), len(faces))])
     sub = trimesh.Trimesh(result.vertices, faces[chosen], process=False)
     found = intersecting_pairs(sub)
     with_union = (found[:, 0] >= len(extra)) | (found[:, 1] >= len(extra))
