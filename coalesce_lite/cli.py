@@ -99,6 +99,9 @@ def _parser() -> argparse.ArgumentParser:
     train.add_argument("--lr-schedule", default=None, choices=["step", "constant"],
                        help="alignment: the learning rate, step (a tenth for the last quarter of "
                             "the epochs; the default) or constant (the paper's)")
+    train.add_argument("--drop", nargs="+", default=None, metavar="PART=P",
+                       help="alignment: part dropout, e.g. back=0.25 (a training chair loses its "
+                            "back with probability 0.25 and is re-framed to the parts left)")
     train.add_argument("--seed", type=int, default=0, help="(default: %(default)s)")
     train.add_argument("--device", default="cpu", help="torch device (default: %(default)s)")
     train.add_argument("--threads", type=int, default=1,
@@ -120,6 +123,9 @@ def _parser() -> argparse.ArgumentParser:
                     help="checkpoint to evaluate (default: the shipped pretrained network)")
     ev.add_argument("--split", default="test", choices=["test", "train"])
     ev.add_argument("--limit", type=int, default=None, help="only the first N shapes (joints)")
+    ev.add_argument("--drop", nargs="+", default=None, metavar="PART=P",
+                    help="alignment: take parts away first, e.g. back=1 (every back removed, "
+                         "the shapes re-framed to the parts left)")
     ev.add_argument("--out", default=None, metavar="FILE", help="also write the results as JSON")
     ev.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: %(default)s)")
     ev.add_argument("--category", default=None, choices=["chair", "mug"], help="with --protocol")
@@ -187,6 +193,22 @@ def _parser() -> argparse.ArgumentParser:
     asm.add_argument("--seed", type=int, default=0, help="(default: %(default)s)")
     asm.add_argument("--device", default="cpu", help="torch device (default: %(default)s)")
     return p
+
+
+def _parse_drop(items):
+    """``["back=0.25", ...]`` as ``{"back": 0.25}`` (None stays None); the names are checked later."""
+    if items is None:
+        return None
+    out = {}
+    for item in items:
+        name, sep, rate = item.partition("=")
+        try:
+            out[name] = float(rate)
+        except ValueError:
+            sep = ""
+        if not sep or not name:
+            raise ValueError(f"--drop takes PART=PROBABILITY, e.g. back=0.25; got {item!r}")
+    return out
 
 
 def _part_files(items) -> dict:
@@ -331,8 +353,11 @@ def _evaluate(args) -> int:
     torch.set_num_threads(args.threads)
     try:
         if args.kind == "alignment":
-            result = network_metrics.evaluate_alignment(model, dataset, split=args.split)
+            result = network_metrics.evaluate_alignment(model, dataset, split=args.split,
+                                                        drop=_parse_drop(args.drop))
         else:
+            if args.drop is not None:
+                raise ValueError("--drop applies to alignment only")
             result = network_metrics.evaluate_joints(model, dataset, split=args.split, limit=args.limit)
     finally:
         torch.set_num_threads(threads)
@@ -379,11 +404,11 @@ def _train(args) -> int:
                     or args.decoder != "imnet"):
                 raise ValueError("--queries, --alpha, --frame and --decoder apply to joints only")
             epochs = args.epochs[0] if args.epochs else train.DEFAULT_ALIGNMENT_EPOCHS
-            run = train.train_alignment(dataset, epochs=epochs,
+            run = train.train_alignment(dataset, epochs=epochs, drop=_parse_drop(args.drop),
                                         lr_schedule=args.lr_schedule or "step", **common)
         else:
-            if args.lr_schedule is not None:
-                raise ValueError("--lr-schedule applies to alignment only")
+            if args.lr_schedule is not None or args.drop is not None:
+                raise ValueError("--lr-schedule and --drop apply to alignment only")
             if args.epochs is not None and len(args.epochs) != 3:
                 raise ValueError(f"--epochs takes three counts for joints (pretrain mse full), "
                                  f"got {args.epochs}")

@@ -111,7 +111,7 @@ def evaluate_joints(model, data, *, split: str = "test", limit: int | None = Non
 
 
 def evaluate_alignment(model, data, *, split: str = "test", device="cpu", batch_size: int = 16,
-                       progress: bool = True) -> dict:
+                       progress: bool = True, drop=None) -> dict:
     """Translation and scale errors of an alignment network, and of the mean-placement baseline.
 
     Parameters
@@ -123,6 +123,10 @@ def evaluate_alignment(model, data, *, split: str = "test", device="cpu", batch_
     device : str or torch.device
     batch_size : int
     progress : bool
+    drop : dict of str to float, optional
+        Remove parts first, as the training's part dropout does
+        (:class:`~coalesce_lite.training_data.AlignmentData`); ``{"back": 1.0}``
+        measures every shape with its back taken away, the rest re-framed.
 
     Returns
     -------
@@ -138,7 +142,7 @@ def evaluate_alignment(model, data, *, split: str = "test", device="cpu", batch_
 
     from .train import mean_transform
     from .training_data import AlignmentData
-    items = AlignmentData(data, split, repeat_bars=1)
+    items = AlignmentData(data, split, repeat_bars=1, drop=drop)
     names = items.part_names
     if list(getattr(model, "part_names", ())) != list(names):
         raise ValueError(f"the model is for parts {list(getattr(model, 'part_names', ()))}, the "

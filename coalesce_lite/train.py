@@ -400,6 +400,7 @@ def mean_transform(dataset):
 def _alignment_epoch(model, data, batch_size, seed, epoch, device, optimizer, bar_desc, progress):
     from tqdm.auto import tqdm
     train = optimizer is not None
+    data.set_epoch(epoch)
     loader = _loader(data, batch_size, seed, epoch, shuffle=train)
     total, count = 0.0, 0
     with torch.set_grad_enabled(train):
@@ -419,7 +420,8 @@ def _alignment_epoch(model, data, batch_size, seed, epoch, device, optimizer, ba
 
 def train_alignment(data, *, config="lite", epochs=DEFAULT_ALIGNMENT_EPOCHS, batch_size=8, lr=1e-3,
                     seed=0, device="cpu", out=None, resume=None, progress=True,
-                    repeat_bars=REPEAT_BARS, index_cache=True, lr_schedule="step") -> TrainResult:
+                    repeat_bars=REPEAT_BARS, index_cache=True, lr_schedule="step",
+                    drop=None) -> TrainResult:
     """Train the part alignment network on a training dataset.
 
     Parameters
@@ -448,6 +450,11 @@ def train_alignment(data, *, config="lite", epochs=DEFAULT_ALIGNMENT_EPOCHS, bat
         tqdm progress bars.
     repeat_bars : int, default 4
         Copies of each bar-back chair in the training split.
+    drop : dict of str to float, optional
+        Part dropout of the training items, e.g. ``{"back": 0.25}``
+        (:class:`~coalesce_lite.training_data.AlignmentData`): a chair that
+        loses its back is re-framed to its remaining parts, the way a
+        backless design is framed. The test loss is measured without it.
     index_cache : bool, default True
         Compute the PointNet++ sampling and grouping indices of every part
         cloud once and look them up in later epochs
@@ -487,10 +494,12 @@ def train_alignment(data, *, config="lite", epochs=DEFAULT_ALIGNMENT_EPOCHS, bat
     alignment_lr(0, epochs, lr, lr_schedule)             # checks lr_schedule
     out = _out_path(out)
     dataset = open_training_dataset(data)
-    train_data = AlignmentData(dataset, "train", repeat_bars=repeat_bars)
+    train_data = AlignmentData(dataset, "train", repeat_bars=repeat_bars, drop=drop, seed=seed)
     test_data = AlignmentData(dataset, "test") if dataset.test_indices else None
     settings = {"epochs": epochs, "batch_size": batch_size, "lr": lr, "seed": seed,
                 "repeat_bars": int(repeat_bars), "loss": "point-to-point L2"}
+    if train_data.drop:                    # absent without dropout: older runs still resume
+        settings["drop"] = dict(train_data.drop)
     if lr_schedule != "constant":          # absent for the constant rate: older runs still resume
         settings["lr_schedule"] = lr_schedule
 

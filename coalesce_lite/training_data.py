@@ -121,6 +121,23 @@ def read_arrays(dataset, index: int, keys) -> dict:
     return _read(dataset.paths[index], tuple(keys), dataset.config_hash)
 
 
+def _check_drop(drop, part_names) -> dict:
+    """``drop`` (part name -> probability, or None) checked against ``part_names``."""
+    if drop is None:
+        return {}
+    if not isinstance(drop, dict):
+        raise ValueError(f"drop must be a dict of part name to probability, got {type(drop).__name__}")
+    out = {}
+    for name, rate in drop.items():
+        if name not in part_names:
+            raise ValueError(f"drop names part {name!r}; the parts are {list(part_names)}")
+        if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not 0.0 <= rate <= 1.0:
+            raise ValueError(f"drop[{name!r}] must be a probability in [0, 1], got {rate!r}")
+        if rate > 0:
+            out[str(name)] = float(rate)
+    return out
+
+
 def _items(dataset, split: str, repeat_bars: int) -> list:
     if split not in ("train", "test"):
         raise ValueError(f"split must be 'train' or 'test', got {split!r}")
@@ -147,6 +164,16 @@ class AlignmentData(torch.utils.data.Dataset):
     split : {"train", "test"}
     repeat_bars : int, default 4
         Copies of each bar-back chair in the train split.
+    drop : dict of str to float, optional
+        Part dropout, e.g. ``{"back": 0.25}``: the probability that an item
+        loses the named part (only where it is present and two other parts
+        stay). The remaining parts keep their inputs; their targets are
+        re-framed as the generator frames a shape, centred on the bounding
+        box of the remaining parts' mesh and scaled to its unit diagonal, so
+        a chair that loses its back is placed as a backless design would
+        be. Drawn from ``(seed, epoch, item)``; see :meth:`set_epoch`.
+    seed : int, default 0
+        Seed of the dropout draws.
 
     Item (dict of tensors; P parts, N = 2048 points)
     -------------------------------------------------
@@ -177,14 +204,34 @@ class AlignmentData(torch.utils.data.Dataset):
     True
     """
 
-    def __init__(self, dataset, split: str = "train", *, repeat_bars: int = REPEAT_BARS):
+    def __init__(self, dataset, split: str = "train", *, repeat_bars: int = REPEAT_BARS,
+                 drop=None, seed: int = 0):
         self.dataset = open_training_dataset(dataset)
         self.split = split
         self.items = _items(self.dataset, split, repeat_bars)
         self.part_names = list(data_gen.PART_NAMES[self.dataset.category])
+        self.drop = _check_drop(drop, self.part_names)
+        self.seed = check_seed(seed)
+        self.epoch = 0
 
     def __len__(self) -> int:
         return len(self.items)
+
+    def set_epoch(self, epoch: int) -> None:
+        """Draw the part dropout of epoch ``epoch`` (a no-op without ``drop``)."""
+        self.epoch = int(epoch)
+
+    def _dropped(self, k: int, present: np.ndarray) -> list:
+        if not self.drop:
+            return []
+        rng = np.random.default_rng([self.seed, self.epoch, k])
+        out = []
+        for name, rate in self.drop.items():
+            p = self.part_names.index(name)
+            draw = rng.random()                      # drawn for every item: the stream stays aligned
+            if present[p] and present.sum() - len(out) >= 3 and draw < rate:
+                out.append(p)
+        return out
 
     def __getitem__(self, k: int) -> dict:
         i = self.items[k]
@@ -194,15 +241,37 @@ class AlignmentData(torch.utils.data.Dataset):
             normalized, translation, scale = normalize_parts(a["part_points"], present)
         except ValueError as err:
             raise ValueError(f"{self.dataset.paths[i].name}: {err}") from None
+        target = a["part_points"].astype(np.float32)
+        dropped = self._dropped(k, present)
+        if dropped:
+            present = present.copy()
+            present[dropped] = False
+            centre, diagonal = self._frame(i, present)
+            keep = torch.from_numpy(present)
+            normalized = torch.where(keep[:, None, None], normalized, 0.0)
+            translation = torch.where(keep[:, None], (translation - centre) / diagonal, 0.0)
+            scale = torch.where(keep, scale / diagonal, 1.0)
+            target = np.where(present[:, None, None], (target - centre.numpy()) / diagonal, 0.0)
+            target = target.astype(np.float32)
+        normals = a["part_normals"].astype(np.float32)
+        normals[~present] = 0.0
         return {
             "points": normalized.float(),
-            "normals": torch.from_numpy(a["part_normals"].astype(np.float32)),
+            "normals": torch.from_numpy(normals),
             "present": torch.from_numpy(present),
             "translation": translation.float(),
             "scale": scale.float(),
-            "target_points": torch.from_numpy(a["part_points"].astype(np.float32)),
+            "target_points": torch.from_numpy(target),
             "index": torch.tensor(i, dtype=torch.int64),
         }
+
+    def _frame(self, i: int, present: np.ndarray):
+        """Bounding-box centre (3,) and diagonal of the mesh of the ``present`` parts of shape ``i``."""
+        m = _read(self.dataset.paths[i], ("vertices", "faces", "face_labels"), self.dataset.config_hash)
+        used = np.unique(m["faces"][present[m["face_labels"]]])
+        v = m["vertices"][used]
+        lo, hi = v.min(axis=0), v.max(axis=0)
+        return torch.from_numpy((lo + hi) / 2), float(np.linalg.norm(hi - lo))
 
 
 def part_surface_points(vertices, faces, face_labels, present, n: int = N_TARGET,

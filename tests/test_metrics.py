@@ -105,6 +105,16 @@ def test_evaluate_alignment_reports_model_and_baseline(mugs):
     assert set(r["per_part"]) == {"body", "handle"}
 
 
+def test_evaluate_alignment_with_parts_taken_away(chairs):
+    net = AlignmentNet("chair", "lite", seed=0)
+    whole = network_metrics.evaluate_alignment(net, chairs, progress=False)
+    backless = network_metrics.evaluate_alignment(net, chairs, progress=False, drop={"back": 1.0})
+    assert "back" in whole["per_part"] and "back" not in backless["per_part"]
+    assert backless["n_parts"] == whole["n_parts"] - whole["n_shapes"]        # every test chair has a back
+    # re-framed to a smaller box: the same parts, other targets, so other errors
+    assert backless["per_part"]["seat"]["translation_error"] != whole["per_part"]["seat"]["translation_error"]
+
+
 def test_cli_evaluate_writes_json(tmp_path, mugs, capsys):
     import json
     from coalesce_lite.checkpoint import save_checkpoint

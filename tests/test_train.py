@@ -40,6 +40,44 @@ def test_alignment_items_place_back_exactly(chairs):
     assert absent, "the fixture should hold a chair without arms"
 
 
+def test_part_dropout_reframes_the_targets(chairs):
+    plain = AlignmentData(chairs, "train")
+    data = AlignmentData(chairs, "train", drop={"back": 1.0}, seed=2)
+    back = plain.part_names.index("back")
+    for k in range(len(data)):
+        item, whole = data[k], plain[k]
+        present = item["present"]
+        assert not present[back] and present.sum() == whole["present"].sum() - 1
+        # the parts left keep their inputs bit for bit (the index cache still hits)
+        assert torch.equal(item["points"][present], whole["points"][present])
+        assert (item["points"][back] == 0).all() and item["scale"][back] == 1
+        placed = item["points"] * item["scale"][:, None, None] + item["translation"][:, None]
+        assert torch.allclose(placed[present], item["target_points"][present], atol=1e-6)
+        # the frame is the generator's: the remaining mesh's bbox, centred, unit diagonal
+        mesh, labels, _ = chairs.shape(data.items[k])
+        v = mesh.vertices[np.unique(mesh.faces[present.numpy()[labels]])]
+        centre, diagonal = (v.min(0) + v.max(0)) / 2, np.linalg.norm(np.ptp(v, 0))
+        expected = (whole["target_points"][present].numpy() - centre) / diagonal
+        assert np.allclose(item["target_points"][present].numpy(), expected, atol=1e-6)
+        # a chair without its back is taller in its parts' units: every scale grew
+        assert (item["scale"][present] > whole["scale"][present]).all()
+
+
+def test_part_dropout_draws_per_epoch_and_bad_rates(chairs):
+    data = AlignmentData(chairs, "train", drop={"back": 0.5}, seed=1)
+    def backs():
+        return [bool(data[k]["present"][0]) for k in range(len(data))]
+    first = backs()
+    assert backs() == first                      # the same epoch draws the same
+    data.set_epoch(1)
+    assert backs() != first and 0 < sum(first) < len(first)
+    assert AlignmentData(chairs, "test").drop == {}
+    for drop, message in [({"bak": 0.1}, "drop names part 'bak'"), ({"back": 1.5}, r"probability in \[0, 1\]"),
+                          (["back"], "dict of part name")]:
+        with pytest.raises(ValueError, match=message):
+            AlignmentData(chairs, "train", drop=drop)
+
+
 def test_bar_chairs_repeated_in_train_only(chairs):
     bars = [i for i in chairs.train_indices if chairs.styles[i]["back"] == "bars"]
     assert bars, "the fixture should hold a bar-back chair"
@@ -172,6 +210,25 @@ def test_alignment_deterministic_and_resumes_exactly(tmp_path, mugs):
                                    progress=False)
     with pytest.raises(CheckpointError, match=f"hash '{mugs.config_hash}', this dataset has"):
         train_alignment(other, resume=tmp_path / "run.pt", **kw)
+
+
+def test_alignment_with_part_dropout_records_and_resumes_it(tmp_path, chairs, capsys):
+    kw = dict(epochs=2, batch_size=4, seed=0, progress=False, drop={"back": 0.5})
+    ref = train_alignment(chairs, out=tmp_path / "ref.pt", **kw)
+    assert load_checkpoint(tmp_path / "ref.pt")[1]["settings"]["drop"] == {"back": 0.5}
+    train_alignment(chairs, out=tmp_path / "run.pt", **dict(kw, epochs=1))
+    done = train_alignment(chairs, out=tmp_path / "run.pt", resume=tmp_path / "run.pt", **kw)
+    assert _losses(done.history) == _losses(ref.history)
+    with pytest.raises(CheckpointError, match="drop"):
+        train_alignment(chairs, resume=tmp_path / "run.pt", **dict(kw, drop=None))
+    base = ["train", "alignment", "--category", "chair", "--data", str(chairs.folder),
+            "--epochs", "1", "--out", str(tmp_path / "cli.pt")]
+    assert main(base + ["--drop", "back0.5"]) == 2
+    assert "PART=PROBABILITY" in capsys.readouterr().err
+    assert main(base + ["--drop", "seat=2"]) == 2
+    assert "probability in [0, 1]" in capsys.readouterr().err
+    assert main(["evaluate", "joints", "--data", str(chairs.folder), "--drop", "back=1"]) == 2
+    assert "alignment only" in capsys.readouterr().err
 
 
 def test_alignment_step_schedule_drops_the_rate_for_the_last_quarter(tmp_path, mugs):
