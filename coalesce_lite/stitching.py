@@ -7,7 +7,8 @@ Stitching has four steps and three checks and repairs of the result:
    on the joint mesh that follows it.
 2. **Cutting** (:func:`cut_joint`): the joint mesh is split along the
    matched joint loops and the side inside the parts is dropped; where the
-   joint surface runs on past a loop, a short extra cut separates the sides.
+   joint surface runs on past a loop, a short extra cut separates the sides
+   (a longer one for a part that no loop would sew otherwise).
 3. **Blending** (:func:`blend_joint`): a least-squares (Poisson) deformation
    of the cut joint that keeps its edge vectors and pulls its loop vertices
    onto the part loops; the parts are not changed.
@@ -99,7 +100,7 @@ from .topology import MeshTopology, lowest_copies
 __all__ = ["LoopMatch", "LoopMatching", "JointGraph", "match_loop", "match_loops", "loop_cost",
            "CutJoint", "cut_joint", "blend_joint", "ring_faces", "StitchResult", "stitch",
            "is_manifold", "cap_holes", "intersecting_pairs", "self_intersections", "unite_pieces",
-           "MAX_DISTANCE", "MIN_COVERAGE", "JUMP_DISTANCE", "LEAK_LIMIT"]
+           "MAX_DISTANCE", "MIN_COVERAGE", "JUMP_DISTANCE", "LEAK_LIMIT", "UNSEWN_LEAK_LIMIT"]
 
 _EMPTY = np.zeros(0, dtype=np.int64)
 
@@ -120,6 +121,11 @@ JUMP_DISTANCE = 0.02
 #: A loop whose cut does not separate the joint is still cut along when a minimum cut of at most this
 #: times the loop's own length separates its part side (:func:`cut_joint`).
 LEAK_LIMIT = 0.5
+#: The same limit for the loops of a part that no loop sews otherwise: one of them is cut along when
+#: its extra cut is at most this times its length.  On training chairs the loops it could take measure
+#: 0.72, 0.74 and 0.995 (mixed joined 3 -> 4 of 10, gt unchanged; ``benchmarks/README.md``); a cut as
+#: long as the loop itself (1.0, a wrong loop on a tube, ``tests/test_stitching.py``) is refused.
+UNSEWN_LEAK_LIMIT = 0.9
 
 
 def loop_cost(p, n_p, q, n_q) -> np.ndarray:
@@ -765,6 +771,29 @@ def _leak_cut(joint: JointGraph, loops: list, sides: list, extra: set, comp: np.
     return set(extra) | new, float(length[sever].sum())
 
 
+def _with_leak_cut(joint: JointGraph, topo, loops: list, sides: list, extra: set, loop, side, limit: float):
+    """Try to cut along one more loop, with an extra minimum cut (:func:`_leak_cut`) where needed.
+
+    Returns ``(components, extra edges, note)`` when the loop is taken (``note`` is "" when no
+    extra cut was needed, else it gives the cut's length); otherwise the extra cut's length
+    relative to the loop's (``inf`` where no cut separates the sides), a float.
+    """
+    comp, conflict = _cut_conflict(topo, loops + [loop], sides + [side], extra)
+    if not conflict:
+        return comp, extra, ""
+    leak = _leak_cut(joint, loops + [loop], sides + [side], extra, comp)
+    ring = loop[2]
+    own = float(np.linalg.norm(joint.vertices[ring] - joint.vertices[np.roll(ring, -1)], axis=1).sum())
+    ratio = float("inf") if leak is None else leak[1] / own
+    if ratio > limit:
+        return ratio
+    comp, conflict = _cut_conflict(topo, loops + [loop], sides + [side], leak[0])
+    if conflict:                                         # not expected: a minimum cut separates the seeds
+        return float("inf")
+    return comp, leak[0], (f"the joint surface runs on past it; cut {leak[1]:.3g} more across the joint to "
+                           "separate the part side (a fan fills the hole that cut leaves)")
+
+
 def cut_joint(joint_mesh, matching: LoopMatching) -> CutJoint:
     """Cut the joint mesh along the matched loops and drop the side inside the parts.
 
@@ -801,7 +830,11 @@ def cut_joint(joint_mesh, matching: LoopMatching) -> CutJoint:
     on the part side of a loop from every face on the kept side.  The loop is
     cut along when that extra cut is at most :data:`LEAK_LIMIT` (0.5) times
     the loop's own length (a warning gives its length); the hole it leaves in
-    the joint is capped later.  Otherwise it is skipped with a warning.
+    the joint is capped later.  Last, a part that no loop sews yet gets one of
+    its loops left out, the one of the shortest extra cut relative to its
+    length, when that is at most :data:`UNSEWN_LEAK_LIMIT` (0.9): a part held
+    by one seam is joined, a capped one is not.  The loops still left out are
+    skipped with a warning.
 
     Parameters
     ----------
@@ -877,27 +910,35 @@ def cut_joint(joint_mesh, matching: LoopMatching) -> CutJoint:
         loops.append((i, m, loop))
         sides.append(side)
         comp = trial_comp
-    for key, (i, m, loop), side in leaky:                # the same order
-        trial_comp, conflict = _cut_conflict(topo, loops + [(i, m, loop)], sides + [side], extra)
-        if conflict:
-            leak = _leak_cut(joint, loops + [(i, m, loop)], sides + [side], extra, trial_comp)
-            own = float(np.linalg.norm(joint.vertices[loop] - joint.vertices[np.roll(loop, -1)], axis=1).sum())
-            if leak is None or leak[1] > LEAK_LIMIT * own:
-                warnings.append(f"part {m.part!r}, loop {number[i]} not stitched: cutting along it does not "
-                                "separate the joint mesh (both sides stay connected)")
-                continue
-            trial_comp, conflict = _cut_conflict(topo, loops + [(i, m, loop)], sides + [side], leak[0])
-            if conflict:                                 # not expected: a minimum cut separates the seeds
-                warnings.append(f"part {m.part!r}, loop {number[i]} not stitched: cutting along it does not "
-                                "separate the joint mesh (both sides stay connected)")
-                continue
-            extra = leak[0]
-            warnings.append(f"part {m.part!r}, loop {number[i]}: the joint surface runs on past it; cut "
-                            f"{leak[1]:.3g} more across the joint to separate the part side (a fan fills "
-                            "the hole that cut leaves)")
+    # third, the same order: an extra cut where the joint runs on past the loop; then, for a part
+    # that no loop sews yet, its loop of the shortest extra cut (relative to its length) at the
+    # higher UNSEWN_LEAK_LIMIT
+    unsewn = []
+    for key, (i, m, loop), side in leaky:
+        taken = _with_leak_cut(joint, topo, loops, sides, extra, (i, m, loop), side, LEAK_LIMIT)
+        if isinstance(taken, float):
+            unsewn.append((taken, key, (i, m, loop), side))
+            continue
+        comp, extra, note = taken
         loops.append((i, m, loop))
         sides.append(side)
-        comp = trial_comp
+        if note:
+            warnings.append(f"part {m.part!r}, loop {number[i]}: {note}")
+    sewn = {m.part for _, m, _ in loops}
+    for ratio, key, (i, m, loop), side in sorted(unsewn, key=lambda u: (u[0], u[1])):
+        taken = None
+        if m.part not in sewn and ratio <= UNSEWN_LEAK_LIMIT:
+            taken = _with_leak_cut(joint, topo, loops, sides, extra, (i, m, loop), side, UNSEWN_LEAK_LIMIT)
+        if taken is None or isinstance(taken, float):
+            warnings.append(f"part {m.part!r}, loop {number[i]} not stitched: cutting along it does not "
+                            "separate the joint mesh (both sides stay connected)")
+            continue
+        comp, extra, note = taken
+        loops.append((i, m, loop))
+        sides.append(side)
+        sewn.add(m.part)
+        warnings.append(f"part {m.part!r}, loop {number[i]}: no other loop sews this part; "
+                        f"{note or 'its cut separates the joint mesh now'}")
     loops.sort(key=lambda t: t[0])                     # back to matching order
     all_out = set(comp[np.concatenate([s[1] for s in sides])].tolist()) if sides else set()
     keep_faces = np.isin(comp, np.fromiter(all_out, dtype=np.int64)) if loops else np.zeros(len(faces), bool)

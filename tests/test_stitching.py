@@ -173,8 +173,8 @@ def test_walk_jumps_out_of_a_slot_it_is_caught_in(monkeypatch):
 def test_cut_separates_a_joint_that_runs_on_past_its_loop(monkeypatch):
     # A box with a handle from its top to its bottom (genus 1): a belt round the box does not
     # separate it alone, the handle leaks.  A minimum cut across the handle (its girth
-    # 2 pi 0.015 = 0.094, under LEAK_LIMIT x the belt's 0.8) does; with a tighter limit the
-    # belt is not cut along, as before.
+    # 2 pi 0.015 = 0.094, under LEAK_LIMIT x the belt's 0.8) does.  With a tighter limit the belt
+    # is still cut along, as the only loop of its part (UNSEWN_LEAK_LIMIT); with both tight it is not.
     handle = trimesh.creation.torus(0.12, 0.015)
     handle.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
     joint = trimesh.creation.box((0.2, 0.2, 0.2)).union(handle.apply_translation([0.1, 0.0, 0.0]))
@@ -196,7 +196,12 @@ def test_cut_separates_a_joint_that_runs_on_past_its_loop(monkeypatch):
     in_box = (np.abs(centre[:, 0]) < 0.095) & (np.abs(centre[:, 1]) > 0.02)   # away from the handle
     assert np.all(centre[in_box, 2] < 0) or np.all(centre[in_box, 2] > 0)    # one side of the belt kept
     monkeypatch.setattr(stitching, "LEAK_LIMIT", 0.05)
-    assert not cut_joint(joint, matching).loops
+    again = cut_joint(joint, matching)
+    assert len(again.loops) == 1 and "no other loop sews this part" in again.warnings[0]
+    assert again.removed_faces == cut.removed_faces
+    monkeypatch.setattr(stitching, "UNSEWN_LEAK_LIMIT", 0.05)
+    tight = cut_joint(joint, matching)
+    assert not tight.loops and "does not separate the joint mesh" in tight.warnings[0]
 
 
 def test_stitch_sews_a_seat_whose_joint_runs_on_past_its_loop(monkeypatch):
@@ -208,6 +213,7 @@ def test_stitch_sews_a_seat_whose_joint_runs_on_past_its_loop(monkeypatch):
     assert len(leaks) == 1 and leaks[0].startswith("part 'seat'")
     assert result.stats["pieces_before_union"] == 1 and all(result.seams[name] for name in parts)
     monkeypatch.setattr(stitching, "LEAK_LIMIT", 0.0)               # no extra cut: the seat is only capped
+    monkeypatch.setattr(stitching, "UNSEWN_LEAK_LIMIT", 0.0)
     without = stitch(parts, joint, matching=matching)
     assert without.seams["seat"] == [] and without.stats["pieces_before_union"] == 2
 
@@ -625,7 +631,8 @@ def test_cut_drops_the_conflicting_loop_whose_part_side_is_largest():
     # rings at z = -0.9, -0.5, 0, 0.3, 0.5, 0.9: loop "low" at -0.5 closes a part below it,
     # loop "high" at 0.5 a part above it, loop "wrong" at 0.3 claims everything below it for
     # its part; the band between -0.5 and 0.3 is then on both sides. "wrong" is the closest
-    # match, so dropping the farthest would keep it and lose "low"
+    # match, so dropping the farthest would keep it and lose "low".  Nor does the last chance of a
+    # part without a seam take it: its extra cut is a whole ring, as long as the loop (1.0 of it)
     levels = (-0.9, -0.5, 0.0, 0.3, 0.5, 0.9)
     mesh = _ringed_tube(levels)
     topo = stitching.MeshTopology.of(mesh.vertices, mesh.faces)
