@@ -730,23 +730,12 @@ def _leak_cut(joint: JointGraph, loops: list, sides: list, extra: set, comp: np.
     src, snk = np.intersect1d(inner, members), np.intersect1d(outer, members)
     if len(np.intersect1d(src, snk)):
         return None
-    cut = _cut_edges(loops, extra)
     local = np.full(len(faces), -1, dtype=np.int64)
     local[members] = np.arange(len(members))
-    f = faces[members]
-    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    e = np.sort(e, axis=1)
-    owner = np.tile(np.arange(len(members)), 3)
-    n = len(verts)
-    key = e[:, 0] * n + e[:, 1]
-    if cut:
-        c = np.array(sorted(cut), dtype=np.int64)
-        keep = ~np.isin(key, c[:, 0] * n + c[:, 1])
-        key, owner, e = key[keep], owner[keep], e[keep]
-    order = np.argsort(key, kind="stable")
-    key, owner, e = key[order], owner[order], e[order]
-    same = np.flatnonzero(key[1:] == key[:-1])
-    a, b, edge = owner[same], owner[same + 1], e[same]
+    # faces joined over uncut edges lie in one component, so a pair is in members or out of it
+    a, b, edge = joint.topology.face_adjacency(sorted(_cut_edges(loops, extra)))
+    inside = local[a] >= 0
+    a, b, edge = local[a[inside]], local[b[inside]], edge[inside]
     length = np.linalg.norm(verts[edge[:, 0]] - verts[edge[:, 1]], axis=1)
     unit = float(np.median(length)) if len(length) else 1.0
     cap = np.maximum(1, np.round(1000.0 * length / unit)).astype(np.int64)

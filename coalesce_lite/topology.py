@@ -669,22 +669,48 @@ class MeshTopology:
         """
         from scipy.sparse import coo_matrix
         from scipy.sparse.csgraph import connected_components
+        rows, cols, _ = self.face_adjacency(cut_edges)
+        F = len(self.faces)
+        graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(F, F))
+        count, labels = connected_components(graph, directed=False)
+        return labels.astype(np.int64), int(count)
+
+    def face_adjacency(self, cut_edges=None):
+        """Pairs of faces that share an edge, optionally not across some edges.
+
+        Parameters
+        ----------
+        cut_edges : (K, 2) array_like of int, optional
+            Vertex pairs (either order) of edges that do not join their faces.
+
+        Returns
+        -------
+        a, b : (P,) int64
+            Face indices, ``a[p]`` and ``b[p]`` sharing edge ``edge[p]``, in either order (an
+            edge of ``k`` faces gives ``k - 1`` pairs, a chain through them).
+        edge : (P, 2) int64
+            The shared edge's vertices, lower first.
+
+        Examples
+        --------
+        >>> t = MeshTopology.of(None, [[0, 1, 2], [2, 1, 3], [4, 5, 6]])
+        >>> a, b, edge = t.face_adjacency()
+        >>> sorted(a.tolist() + b.tolist()), edge.tolist()
+        ([0, 1], [[1, 2]])
+        """
         faces = self.faces
         n = max(self.n_vertices, 1)
-        e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+        e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
         owner = np.tile(np.arange(len(faces)), 3)
-        key = np.minimum(e[:, 0], e[:, 1]) * n + np.maximum(e[:, 0], e[:, 1])
+        key = e[:, 0] * n + e[:, 1]
         if cut_edges is not None and len(cut_edges):
             cut = np.sort(np.asarray(cut_edges, dtype=np.int64).reshape(-1, 2), axis=1)
             keep = ~np.isin(key, cut[:, 0] * n + cut[:, 1])
-            key, owner = key[keep], owner[keep]
+            key, owner, e = key[keep], owner[keep], e[keep]
         order = np.argsort(key, kind="stable")
-        key, owner = key[order], owner[order]
-        same = key[1:] == key[:-1]
-        rows, cols = owner[:-1][same], owner[1:][same]
-        graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(faces), len(faces)))
-        count, labels = connected_components(graph, directed=False)
-        return labels.astype(np.int64), int(count)
+        key, owner, e = key[order], owner[order], e[order]
+        same = np.flatnonzero(key[1:] == key[:-1])
+        return owner[same].astype(np.int64), owner[same + 1].astype(np.int64), e[same].astype(np.int64)
 
 
 def topology(mesh, weld: str | None = None) -> MeshTopology:
