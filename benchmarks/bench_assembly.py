@@ -3,7 +3,7 @@
 For the first ``--count`` held-out shapes of each category (generator seeds
 4, 9, 14, ...: ``seed % 5 == 4``, never seen in training), the shape is eroded
 and its parts go through :func:`coalesce_lite.assembly.assemble` with the
-shipped networks and the defaults (``align=True``, 25 TTO rounds, 128^3,
+shipped networks and the defaults (``align=True``, 10 TTO rounds, 128^3,
 seed 0). The networks are loaded once beforehand (as a notebook or a server
 would), so the table is the time of the call itself. One row per shape: the
 seconds of every stage (check, sample, align, raw joint, TTO, optimised joint,
@@ -32,6 +32,7 @@ import data_gen
 from coalesce_lite import erode
 from coalesce_lite.assembly import ASSEMBLY_STAGES, assemble
 from coalesce_lite.pretrained import load_pretrained
+from coalesce_lite.settings import LITE_TTO
 
 
 def main(argv=None):
@@ -39,7 +40,7 @@ def main(argv=None):
     parser.add_argument("--categories", nargs="+", default=list(data_gen.CATEGORIES), choices=data_gen.CATEGORIES)
     parser.add_argument("--count", type=int, default=10, help="held-out shapes per category (seeds 4, 9, ...)")
     parser.add_argument("--no-align", action="store_true", help="keep the ground-truth placement")
-    parser.add_argument("--tto-rounds", type=int, default=25)
+    parser.add_argument("--tto-rounds", type=int, default=LITE_TTO.rounds)
     parser.add_argument("--resolution", type=int, default=128)
     parser.add_argument("--json", default=None, help="also write the rows to this file")
     args = parser.parse_args(argv)

@@ -4,7 +4,7 @@ For held-out shapes (generator seeds with ``seed % 5 == 4``: 4, 9, 14, ...)
 of each category the ground-truth placed eroded parts go through the whole
 pipeline with the shipped networks,
 ``coalesce_lite.assembly.assemble(parts, category, align=False)`` (test-time
-optimisation 25 rounds, 128^3 extraction: the defaults), and the stitching is
+optimisation and 128^3 extraction at the defaults), and the stitching is
 then timed and checked on its own, twice on the same parts and joint:
 
 - **stitched**: :func:`coalesce_lite.stitching.stitch` as ``assemble`` calls

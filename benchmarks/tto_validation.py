@@ -48,6 +48,7 @@ VARIANTS = (
     ("lite, monotone", 25, {"lr_transform": 2e-4, "lr_decoder": 3e-5, "step_rule": "monotone"}),
     ("lite, monotone, patience 3", 25, {"lr_transform": 2e-4, "lr_decoder": 3e-5, "step_rule": "monotone",
                                         "patience": 3}),
+    ("lite, monotone, 10 rounds", 10, {"lr_transform": 2e-4, "lr_decoder": 3e-5, "step_rule": "monotone"}),
 )
 
 

@@ -17,10 +17,11 @@
    (:func:`coalesce_lite.extraction.extract_joint`);
 5. **optimise** (``tto_rounds > 0``): test-time optimisation of the part
    transforms and the decoder (:func:`coalesce_lite.tto.test_time_optimize`,
-   on a copy of the network), the part meshes follow their points; with step
-   sizes a tenth (transforms) and 0.3 (decoder) of the paper's, and steps that
-   raise the objective undone, chosen on training shapes (:data:`TTO_DEFAULTS`):
-   the paper's made the results worse;
+   on a copy of the network), the part meshes follow their points; 10 rounds
+   (the paper: 25) with step sizes a tenth (transforms) and 0.3 (decoder) of the
+   paper's, and steps that raise the objective undone, chosen on training shapes
+   (:data:`coalesce_lite.settings.LITE_TTO`, :data:`TTO_DEFAULTS`): the paper's
+   made the results worse;
 6. **optimised joint**: extraction with the optimised network;
 7. **stitch** the part meshes and the joint into one mesh
    (:func:`coalesce_lite.stitching.stitch`: seams, caps, then the exact union of
@@ -361,11 +362,12 @@ def parts_from(category: str, sources) -> dict:
 
 _TTO_OPTIONS = ("lr_transform", "lr_decoder", "betas", "lam", "n", "schedule", "patience", "tol",
                 "step_rule")
-#: The TTO settings ``assemble`` uses unless told otherwise: a tenth of the paper's step for the
-#: transforms (0.002), 0.3 of its 1e-4 for the decoder, and steps that raise h undone. Chosen on
-#: *training* shapes by ``benchmarks/tto_validation.py`` (``results/tto_validation.md``: stitched
-#: Chamfer distance x10^3 over 3 chairs and 3 mugs under gt and jitter 0.096 and 0.187, against
-#: 0.24 and 0.25 with the paper's steps; skipping TTO scored 0.076 and 0.189).
+#: The TTO settings ``assemble`` uses unless told otherwise (with ``LITE_TTO.rounds``, 10 rounds): a
+#: tenth of the paper's step for the transforms (0.002), 0.3 of its 1e-4 for the decoder, and steps
+#: that raise h undone. Chosen on *training* shapes by ``benchmarks/tto_validation.py``
+#: (``results/tto_validation.md``: mean stitched Chamfer distance x10^3 over 3 chairs and 3 mugs under
+#: gt and jitter, 10 rounds: chairs 0.191, mugs 0.118; 25 rounds: 0.209 and 0.116; the paper's steps:
+#: 0.372 and 0.324; skipping TTO: 0.188 and 0.123).
 TTO_DEFAULTS = {"lr_transform": LITE_TTO.lr_transform, "lr_decoder": LITE_TTO.lr_decoder,
                 "step_rule": LITE_TTO.step_rule}
 
@@ -392,7 +394,7 @@ def _joint(net, points, normals, present, resolution, device, warnings, what):
     return mesh
 
 
-def assemble(parts, category, *, model=None, align: bool = True, tto_rounds: int = 25,
+def assemble(parts, category, *, model=None, align: bool = True, tto_rounds: int = LITE_TTO.rounds,
              resolution: int = 128, seed: int = 0, device="cpu", progress: bool = False,
              tto_options=None) -> Assembly:
     """Assemble eroded parts into one mesh: place, synthesise the joint, optimise, extract, stitch.
@@ -411,7 +413,7 @@ def assemble(parts, category, *, model=None, align: bool = True, tto_rounds: int
     align : bool, default True
         Normalise every part and place it with the alignment network. False: keep the given
         placement (which must be in the normalised frame, see the module's conventions).
-    tto_rounds : int >= 0, default 25
+    tto_rounds : int >= 0, default 10 (``LITE_TTO.rounds``; the paper: 25)
         Rounds of test-time optimisation; 0 skips it (a warning says so).
     resolution : int, default 128
         Grid cells per axis of the joint extraction.

@@ -19,6 +19,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from .settings import LITE_TTO
+
 __all__ = ["main"]
 
 
@@ -187,7 +189,7 @@ def _parser() -> argparse.ArgumentParser:
     asm.add_argument("--png", default=None, help="also write a before/after picture (PNG)")
     asm.add_argument("--no-align", action="store_true",
                      help="keep the parts where they are (they must be placed in the normalised frame)")
-    asm.add_argument("--tto-rounds", type=int, default=25, help="test-time optimisation rounds "
+    asm.add_argument("--tto-rounds", type=int, default=LITE_TTO.rounds, help="test-time optimisation rounds "
                                                                "(default: %(default)s; 0 skips it)")
     asm.add_argument("--resolution", type=int, default=128, help="joint grid (default: %(default)s)")
     asm.add_argument("--seed", type=int, default=0, help="(default: %(default)s)")

@@ -116,7 +116,7 @@ import trimesh
 from data_gen.generate import PART_NAMES
 
 from ._checks import check_positive_int, check_seed
-from .settings import N_CHAMFER_TABLES, REACH_THRESHOLD
+from .settings import LITE_TTO, N_CHAMFER_TABLES, N_LFD_ROTATIONS, REACH_THRESHOLD
 
 __all__ = ["PROTOCOLS", "METHODS", "BASELINES", "COLUMNS", "ProtocolInput", "EvaluationResult",
            "held_out_seeds", "mixed_sources", "protocol_input", "sine_warp", "placed_originals",
@@ -156,7 +156,8 @@ _PROTOCOL_CODE = {"gt": 0, "sine": 1, "jitter": 2, "mixed": 3}
 #: Protocols whose parts the alignment network places (the others keep the given placement).
 ALIGNED = ("jitter", "mixed")
 #: The settings that ``coalesce-lite evaluate`` uses (the Markdown names any others).
-DEFAULT_SETTINGS = {"tto_rounds": 25, "resolution": 128, "n_chamfer": N_CHAMFER}
+DEFAULT_SETTINGS = {"tto_rounds": LITE_TTO.rounds, "resolution": 128, "n_chamfer": N_CHAMFER,
+                    "n_lfd_rotations": N_LFD_ROTATIONS}
 
 
 @dataclass
@@ -590,7 +591,8 @@ def _outputs(inp: ProtocolInput, result, naive) -> dict:
 _NO_CONNECTION = {"joined": math.nan, "reach": math.nan, **{c: math.nan for c in REACH_COLUMNS}}
 
 
-def _row(inp, method, mesh, gap, truth_lfd, seconds_method, n_chamfer, conn=None) -> dict:
+def _row(inp, method, mesh, gap, truth_lfd, seconds_method, n_chamfer, conn=None,
+         n_lfd_rotations=N_LFD_ROTATIONS) -> dict:
     from .lightfield import light_field_descriptor, light_field_distance
     from .metrics import chamfer_distance, piece_count
     from .stitching import is_manifold
@@ -601,7 +603,7 @@ def _row(inp, method, mesh, gap, truth_lfd, seconds_method, n_chamfer, conn=None
         cd = chamfer_distance(mesh, inp.ground_truth, n_points=n_chamfer) * 1e3
         t_cd = time.perf_counter() - t
         t = time.perf_counter()
-        lfd = light_field_distance(light_field_descriptor(mesh), truth_lfd)
+        lfd = light_field_distance(light_field_descriptor(mesh, n_rotations=n_lfd_rotations), truth_lfd)
         t_lfd = time.perf_counter() - t
     return {"category": inp.category, "protocol": inp.protocol, "shape_seed": int(inp.shape.seed),
             "method": method, "chamfer_x1e3": float(cd), "lfd": float(lfd),
@@ -625,8 +627,9 @@ def _means(rows: list, methods: list) -> dict:
 
 
 def evaluate_protocol(category, protocol, *, count: int = 10, seed: int = 0, model=None,
-                      progress: bool = True, methods=None, tto_rounds: int = 25, resolution: int = 128,
-                      n_chamfer: int = N_CHAMFER, family: str = "classic") -> EvaluationResult:
+                      progress: bool = True, methods=None, tto_rounds: int = LITE_TTO.rounds, resolution: int = 128,
+                      n_chamfer: int = N_CHAMFER, family: str = "classic",
+                      n_lfd_rotations: int = N_LFD_ROTATIONS) -> EvaluationResult:
     """Evaluate the method's stages and the baselines on the first ``count`` held-out shapes.
 
     Parameters
@@ -645,11 +648,15 @@ def evaluate_protocol(category, protocol, *, count: int = 10, seed: int = 0, mod
         Extra methods (the trained baselines): ``fn(parts, originals, inp) -> trimesh.Trimesh``
         (see the module docstring).
     tto_rounds, resolution : int
-        Passed to :func:`coalesce_lite.assembly.assemble` (its defaults: 25, 128).
+        Passed to :func:`coalesce_lite.assembly.assemble` (its defaults: 10, 128).
     n_chamfer : int, default 16384
         Surface samples per mesh for the Chamfer distance.
     family : str, default "classic"
         The design family of the test shapes (``data_gen.FAMILIES[category]``).
+    n_lfd_rotations : int >= 1, default 10
+        Rotated dodecahedra per light field descriptor (Chen et al.: 10). Fewer render
+        fewer silhouettes (10 each), faster and a coarser minimum over the rotations; the
+        committed tables use 10.
 
     Returns
     -------
@@ -675,6 +682,7 @@ def evaluate_protocol(category, protocol, *, count: int = 10, seed: int = 0, mod
     seed = check_seed(seed)
     extra = _check_methods(methods)
     n_chamfer = check_positive_int(n_chamfer, "n_chamfer")
+    n_lfd_rotations = check_positive_int(n_lfd_rotations, "n_lfd_rotations")
     if family not in data_gen.FAMILIES[category]:
         raise ValueError(f"unknown {category} family {family!r}: expected one of {data_gen.FAMILIES[category]}")
     if model is None:
@@ -708,15 +716,17 @@ def evaluate_protocol(category, protocol, *, count: int = 10, seed: int = 0, mod
                 raise ValueError(f"method {name!r} returned {type(mesh).__name__} for shape {shape_seed}, "
                                  "not a non-empty trimesh.Trimesh")
             outputs[name] = (mesh, math.nan, time.perf_counter() - t)
-        truth_lfd = None if inp.ground_truth is None else light_field_descriptor(inp.ground_truth)
+        truth_lfd = (None if inp.ground_truth is None
+                     else light_field_descriptor(inp.ground_truth, n_rotations=n_lfd_rotations))
         stitched[shape_seed] = result.mesh
         for name in names:
             mesh, gap, seconds = outputs[name]
-            rows.append(_row(inp, name, mesh, gap, truth_lfd, seconds, n_chamfer, conn.get(name)))
+            rows.append(_row(inp, name, mesh, gap, truth_lfd, seconds, n_chamfer, conn.get(name),
+                             n_lfd_rotations))
     return EvaluationResult(category=category, protocol=protocol, count=count, seed=seed, methods=names,
                             rows=rows, means=_means(rows, names),
                             settings={"tto_rounds": tto_rounds, "resolution": resolution,
-                                      "n_chamfer": n_chamfer},
+                                      "n_chamfer": n_chamfer, "n_lfd_rotations": n_lfd_rotations},
                             warnings=warnings, stitched=stitched, family=family)
 
 

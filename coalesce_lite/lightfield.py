@@ -61,6 +61,7 @@ import numpy as np
 import trimesh
 
 from ._checks import check_mesh, check_positive_int, check_seed
+from .settings import N_LFD_ROTATIONS
 
 __all__ = ["LightFieldDescriptor", "light_field_descriptor", "light_field_distance",
            "normalize_for_views", "dodecahedron_vertices", "dodecahedron_views",
@@ -69,7 +70,7 @@ __all__ = ["LightFieldDescriptor", "light_field_descriptor", "light_field_distan
            "N_VIEWS", "N_ROTATIONS", "ZERNIKE_ORDER", "N_FOURIER", "FOURIER_WEIGHT", "SIZE"]
 
 N_VIEWS = 10            # one view per pair of opposite dodecahedron vertices
-N_ROTATIONS = 10        # rotated dodecahedra: light field descriptors per shape
+N_ROTATIONS = N_LFD_ROTATIONS   # rotated dodecahedra: light field descriptors per shape (10)
 ZERNIKE_ORDER = 10      # Zernike moments up to this order: 35 magnitudes without Z_00
 N_FOURIER = 10          # Fourier coefficients of the contour signature
 FOURIER_WEIGHT = 1.0    # weight of the Fourier L1 term next to the Zernike L1 term

@@ -26,7 +26,7 @@ from dataclasses import asdict, dataclass
 
 __all__ = ["ModelConfig", "PAPER", "LITE", "CONFIGS", "TTOSettings", "PAPER_TTO", "LITE_TTO",
            "PART_NAMES", "DECODERS", "N_POINTS", "N_LOCAL", "N_SURFACE", "N_MATCH", "LAMBDA", "ALPHA", "DEFAULT_TAU",
-           "REACH_THRESHOLD", "N_CHAMFER", "N_CHAMFER_TABLES", "MIN_FRAGMENT"]
+           "REACH_THRESHOLD", "N_CHAMFER", "N_CHAMFER_TABLES", "N_LFD_ROTATIONS", "MIN_FRAGMENT"]
 
 
 # ----------------------------------------------------------------------------- data
@@ -67,6 +67,8 @@ REACH_THRESHOLD = 0.01
 N_CHAMFER = 4096
 #: Surface samples per mesh for the Chamfer distances of the evaluation tables.
 N_CHAMFER_TABLES = 16384
+#: Rotated dodecahedra per light field descriptor (Chen et al. 2003: 10).
+N_LFD_ROTATIONS = 10
 
 
 # ----------------------------------------------------------------------------- networks
@@ -163,7 +165,7 @@ class TTOSettings:
 
 #: The paper's settings (section 3.3 and the authors' code).
 PAPER_TTO = TTOSettings()
-#: What ``assemble`` uses with the lite networks: a tenth of the paper's transform step and 0.3 of
-#: its decoder step, steps that raise h undone, chosen on training shapes
+#: What ``assemble`` uses with the lite networks: 10 rounds of a tenth of the paper's transform step
+#: and 0.3 of its decoder step, steps that raise h undone, chosen on training shapes
 #: (``benchmarks/tto_validation.py``, ``results/tto_validation.md``).
-LITE_TTO = TTOSettings(lr_transform=2e-4, lr_decoder=3e-5, step_rule="monotone")
+LITE_TTO = TTOSettings(rounds=10, lr_transform=2e-4, lr_decoder=3e-5, step_rule="monotone")

@@ -143,7 +143,7 @@ def test_baselines_plug_into_the_evaluation():
     methods = baseline_methods("mug", resolution=64)
     assert tuple(methods) == BASELINES
     result = evaluate_protocol("mug", "jitter", count=1, methods=methods, tto_rounds=2, resolution=64,
-                               n_chamfer=4096, progress=False)
+                               n_chamfer=4096, n_lfd_rotations=2, progress=False)
     assert result.methods == list(METHODS) + list(BASELINES)
     assert "--no-baselines" not in result.command
     by = {r["method"]: r for r in result.rows}

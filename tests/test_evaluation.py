@@ -9,7 +9,7 @@ from coalesce_lite import evaluation as ev
 from coalesce_lite.evaluation import (METHODS, evaluate_protocol, protocol_input, read_rows, sine_warp,
                                       write_results)
 
-SMALL = dict(tto_rounds=2, resolution=64, progress=False)
+SMALL = dict(tto_rounds=2, resolution=64, progress=False, n_lfd_rotations=2)   # 2 of the 10 dodecahedra: 5x fewer renders
 
 
 # ----------------------------------------------------------------------------- protocol inputs
@@ -187,7 +187,7 @@ def test_csv_and_markdown_round_trip(mug_gt, tmp_path):
                 assert got[key] == value, key
     text = md_path.read_text()
     assert text.splitlines()[0] == "`coalesce-lite evaluate --category mug --protocol gt --count 1 --no-baselines`"
-    assert "tto_rounds=2" in text                 # non-default settings are stated
+    assert "tto_rounds=2" in text and "n_lfd_rotations=2" in text     # non-default settings are stated
     # the main table (header + a row per method) and the reach table (header + 2 rows)
     assert sum(line.startswith("| ") for line in text.splitlines()) == 1 + len(METHODS) + 3
     assert f"{mug_gt.means['stitched']['chamfer_x1e3']:.3f}" in text
@@ -225,6 +225,7 @@ def test_jitter_aligns_and_takes_extra_methods():
     (dict(category="mug", protocol="gt", methods={"eroded": lambda p, o, i: None}), "methods"),
     (dict(category="mug", protocol="gt", methods={"x": 3}), "methods"),
     (dict(category="mug", protocol="gt", family="teapot"), "family"),
+    (dict(category="mug", protocol="gt", n_lfd_rotations=0), "n_lfd_rotations"),
 ])
 def test_bad_input_is_named(kwargs, word):
     with pytest.raises(ValueError, match=word):
