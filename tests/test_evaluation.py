@@ -9,7 +9,8 @@ from coalesce_lite import evaluation as ev
 from coalesce_lite.evaluation import (METHODS, evaluate_protocol, protocol_input, read_rows, sine_warp,
                                       write_results)
 
-SMALL = dict(tto_rounds=2, resolution=64, progress=False, n_lfd_rotations=2)   # 2 of the 10 dodecahedra: 5x fewer renders
+# 2 of the 10 rotated dodecahedra per light field descriptor: 5x fewer silhouettes to render
+SMALL = dict(tto_rounds=2, resolution=64, progress=False, n_lfd_rotations=2)
 
 
 # ----------------------------------------------------------------------------- protocol inputs
