@@ -48,6 +48,8 @@ WHOLE_SIGMAS = (0.005, 0.02)
 WHOLE_BOX = 0.55
 _COPIED = ("part_points", "part_normals", "joint_distance", "present", "sample_points",
            "sample_occupancy", "sample_group", "match_points", "match_normals")
+# of a joint-balanced source (``balance="joints"``): which joint each sample and match point is for
+_BALANCE_COPIED = ("sample_joint", "match_joint", "joint_pairs")
 
 
 def whole_shape_samples(mesh, n: int = N_WHOLE, seed: int = 0):
@@ -121,6 +123,11 @@ def baseline_extras(variant: str, source):
         ``sample_group`` replaced by :func:`whole_shape_samples` (``whole``).
     extras_config : dict
         The source's ``extras_config`` plus ``baseline`` and ``source_hash``.
+
+    A joint-balanced source (``balance="joints"``, ``coalesce-lite data build --balance
+    joints``) keeps its balance in ``uneroded``: its samples are the source's, so the
+    joint index of every sample and match point is copied too. ``whole`` replaces the
+    samples by whole-shape ones, which belong to no joint, so its ``balance`` is ``"none"``.
     """
     from . import erosion
     from .data import N_LOCAL, N_POINTS, N_SURFACE
@@ -129,13 +136,15 @@ def baseline_extras(variant: str, source):
     variant = _variant(variant)
     base = dict(source.config["extras_config"])
     first = int(source.config["seed"])
+    balanced = base.get("balance", "none") != "none"
+    copied = _COPIED + (_BALANCE_COPIED if balanced and variant == "uneroded" else ())
 
     def extras(shape) -> dict:
         i = int(shape.seed) - first
         if not 0 <= i < len(source):
             raise ValueError(f"shape seed {shape.seed} is not in the source dataset "
                              f"{str(source.folder)!r} (seeds {first} to {first + len(source) - 1})")
-        out = read_arrays(source, i, _COPIED)
+        out = read_arrays(source, i, copied)
         if variant == "uneroded":
             pp = erosion.erode_points(shape.mesh, shape.face_labels, shape.part_names,
                                       n_surface=N_SURFACE, n_points=N_POINTS, n_local=N_LOCAL,
@@ -153,6 +162,7 @@ def baseline_extras(variant: str, source):
     config = dict(base, baseline=variant, source_hash=source.config_hash)
     if variant == "whole":
         config.update(whole_sigmas=list(WHOLE_SIGMAS), whole_box=WHOLE_BOX)
+        config.pop("balance", None)          # whole-shape samples: no joint to balance
     return extras, config
 
 

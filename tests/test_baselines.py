@@ -60,6 +60,25 @@ def test_derived_datasets_change_only_their_arrays(tmp_path, mugs, variant):
     assert build_baseline_dataset(variant, mugs, tmp_path / variant, progress=False).config_hash == ds.config_hash
 
 
+def test_a_joint_balanced_source_keeps_its_balance_in_uneroded_only(tmp_path):
+    # The method's datasets are built with --balance joints; the erosion ablation keeps their
+    # samples, so it must keep which joint each sample and match point is for (training reads
+    # them), while the whole-shape samples belong to no joint.
+    from coalesce_lite.data import build_training_dataset
+    from coalesce_lite.training_data import JointData
+
+    source = build_training_dataset("mug", 2, tmp_path / "src", n_samples=2048, resolution=64,
+                                    balance="joints", progress=False)
+    uneroded = build_baseline_dataset("uneroded", source, tmp_path / "u", progress=False)
+    whole = build_baseline_dataset("whole", source, tmp_path / "w", progress=False)
+    a, b = uneroded.load(0), source.load(0)
+    assert all(np.array_equal(a[k], b[k]) for k in ("sample_joint", "match_joint", "joint_pairs"))
+    assert uneroded.config["extras_config"]["balance"] == "joints"
+    assert "balance" not in whole.config["extras_config"] and "sample_joint" not in whole.load(0)
+    assert JointData(uneroded, "train").has_joints and not JointData(whole, "train").has_joints
+    assert "sample_joint" in JointData(uneroded, "train")[0]
+
+
 def test_bad_derivations_are_named(tmp_path, mugs):
     with pytest.raises(ValueError, match="unknown baseline"):
         build_baseline_dataset("thin", mugs, tmp_path / "x", progress=False)
