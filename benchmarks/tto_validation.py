@@ -36,19 +36,20 @@ from coalesce_lite.metrics import chamfer_distance
 from coalesce_lite.pretrained import load_pretrained
 from coalesce_lite.tto import LR_DECODER, LR_TRANSFORM
 
+#: Step sizes (transforms, decoder): the paper's, and "lite", a tenth of its transform step and
+#: 0.3 of its decoder step.
+PAPER = {"lr_transform": LR_TRANSFORM, "lr_decoder": LR_DECODER}
+LITE = {"lr_transform": 2e-4, "lr_decoder": 3e-5}
 #: The variants tried: a name and ``assemble``'s ``tto_rounds`` and ``tto_options``. The first
-#: skips the stage; "paper" is the paper's step sizes with every Adam step; "monotone" undoes a
-#: step that raises h (``step_rule="monotone"``); "lite" is a tenth of the paper's transform
-#: step and 0.3 of its decoder step.
+#: skips the stage; "monotone" undoes a step that raises h (``step_rule="monotone"``).
 VARIANTS = (
     ("no TTO", 0, {}),
-    ("paper", 25, {"lr_transform": LR_TRANSFORM, "lr_decoder": LR_DECODER, "step_rule": "adam"}),
-    ("paper, monotone", 25, {"lr_transform": LR_TRANSFORM, "lr_decoder": LR_DECODER, "step_rule": "monotone"}),
-    ("lite", 25, {"lr_transform": 2e-4, "lr_decoder": 3e-5, "step_rule": "adam"}),
-    ("lite, monotone", 25, {"lr_transform": 2e-4, "lr_decoder": 3e-5, "step_rule": "monotone"}),
-    ("lite, monotone, patience 3", 25, {"lr_transform": 2e-4, "lr_decoder": 3e-5, "step_rule": "monotone",
-                                        "patience": 3}),
-    ("lite, monotone, 10 rounds", 10, {"lr_transform": 2e-4, "lr_decoder": 3e-5, "step_rule": "monotone"}),
+    ("paper", 25, dict(PAPER, step_rule="adam")),
+    ("paper, monotone", 25, dict(PAPER, step_rule="monotone")),
+    ("lite", 25, dict(LITE, step_rule="adam")),
+    ("lite, monotone", 25, dict(LITE, step_rule="monotone")),
+    ("lite, monotone, patience 3", 25, dict(LITE, step_rule="monotone", patience=3)),
+    ("lite, monotone, 10 rounds", 10, dict(LITE, step_rule="monotone")),
 )
 
 

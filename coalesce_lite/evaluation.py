@@ -591,8 +591,7 @@ def _outputs(inp: ProtocolInput, result, naive) -> dict:
 _NO_CONNECTION = {"joined": math.nan, "reach": math.nan, **{c: math.nan for c in REACH_COLUMNS}}
 
 
-def _row(inp, method, mesh, gap, truth_lfd, seconds_method, n_chamfer, conn=None,
-         n_lfd_rotations=N_LFD_ROTATIONS) -> dict:
+def _row(inp, method, mesh, gap, truth_lfd, seconds_method, n_chamfer, conn, n_lfd_rotations) -> dict:
     from .lightfield import light_field_descriptor, light_field_distance
     from .metrics import chamfer_distance, piece_count
     from .stitching import is_manifold

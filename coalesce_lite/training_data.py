@@ -213,6 +213,7 @@ class AlignmentData(torch.utils.data.Dataset):
         self.drop = _check_drop(drop, self.part_names)
         self.seed = check_seed(seed)
         self.epoch = 0
+        self._frames = {}                            # (shape index, parts kept) -> (centre, diagonal)
 
     def __len__(self) -> int:
         return len(self.items)
@@ -266,12 +267,20 @@ class AlignmentData(torch.utils.data.Dataset):
         }
 
     def _frame(self, i: int, present: np.ndarray):
-        """Bounding-box centre (3,) and diagonal of the mesh of the ``present`` parts of shape ``i``."""
-        m = _read(self.dataset.paths[i], ("vertices", "faces", "face_labels"), self.dataset.config_hash)
-        used = np.unique(m["faces"][present[m["face_labels"]]])
-        v = m["vertices"][used]
-        lo, hi = v.min(axis=0), v.max(axis=0)
-        return torch.from_numpy((lo + hi) / 2), float(np.linalg.norm(hi - lo))
+        """Bounding-box centre (3,) and diagonal of the mesh of the ``present`` parts of shape ``i``.
+
+        Computed once per shape and set of parts (the mesh is read only then): an epoch with
+        dropout asks for the same few frames again and again.
+        """
+        key = (i, present.tobytes())
+        if key not in self._frames:
+            m = _read(self.dataset.paths[i], ("vertices", "faces", "face_labels"), self.dataset.config_hash)
+            used = np.unique(m["faces"][present[m["face_labels"]]])
+            v = m["vertices"][used]
+            lo, hi = v.min(axis=0), v.max(axis=0)
+            self._frames[key] = (torch.from_numpy((lo + hi) / 2), float(np.linalg.norm(hi - lo)))
+        centre, diagonal = self._frames[key]
+        return centre.clone(), diagonal
 
 
 def part_surface_points(vertices, faces, face_labels, present, n: int = N_TARGET,
