@@ -105,6 +105,11 @@ def _variant(variant) -> str:
     return variant
 
 
+def _families(source) -> tuple:
+    """The design families of a dataset's shapes (its manifest's, or the generator's default)."""
+    return tuple(source.config.get("families", data_gen.dataset.DEFAULT_FAMILIES))
+
+
 def baseline_extras(variant: str, source):
     """The ``(extras, extras_config)`` pair of a baseline dataset derived from ``source``.
 
@@ -134,6 +139,7 @@ def baseline_extras(variant: str, source):
     from .training_data import read_arrays
 
     variant = _variant(variant)
+    families = _families(source)
     base = dict(source.config["extras_config"])
     first = int(source.config["seed"])
     balanced = base.get("balance", "none") != "none"
@@ -144,7 +150,13 @@ def baseline_extras(variant: str, source):
         if not 0 <= i < len(source):
             raise ValueError(f"shape seed {shape.seed} is not in the source dataset "
                              f"{str(source.folder)!r} (seeds {first} to {first + len(source) - 1})")
-        out = read_arrays(source, i, copied)
+        out = read_arrays(source, i, copied + ("vertices",))
+        stored = out.pop("vertices")
+        vertices = np.asarray(shape.mesh.vertices)
+        if stored.shape != vertices.shape or not np.array_equal(stored, vertices):
+            raise ValueError(f"shape seed {shape.seed} generated now is not the shape stored in "
+                             f"{str(source.folder)!r} (families {list(families)}): the derived "
+                             "arrays would not belong to the source's samples")
         if variant == "uneroded":
             pp = erosion.erode_points(shape.mesh, shape.face_labels, shape.part_names,
                                       n_surface=N_SURFACE, n_points=N_POINTS, n_local=N_LOCAL,
@@ -186,13 +198,15 @@ def build_baseline_dataset(variant, source, out, *, count=None, progress=True,
     Returns
     -------
     data_gen.Dataset
-        Same category, seeds and split as ``source``.
+        Same category, seeds, design families and split as ``source``: every shape is
+        generated again from its seed and family, and must be the stored one.
 
     Raises
     ------
     ValueError
         An unknown variant, a source that is not a training dataset, a count
-        beyond the source's, or a folder of another configuration.
+        beyond the source's, a folder of another configuration, or a shape that the
+        generator makes differently from the source's stored mesh.
     """
     from .training_data import open_training_dataset
 
@@ -208,7 +222,7 @@ def build_baseline_dataset(variant, source, out, *, count=None, progress=True,
     extras, config = baseline_extras(variant, source)
     return data_gen.build_dataset(source.category, count, out, seed=int(source.config["seed"]),
                                   extras=extras, extras_config=config, progress=progress,
-                                  overwrite=overwrite)
+                                  overwrite=overwrite, families=_families(source))
 
 
 # ----------------------------------------------------------------------------- test time
@@ -282,7 +296,9 @@ def latent_optimize(net, points, normals, present, *, steps: int = LATENT_STEPS,
     whole-shape matching loss, the paper's L_match (:func:`coalesce_lite.losses.match_loss`)
     on ``n`` points drawn from *all* the input part points rather than from near
     the joints: ``f(p + lam n)`` should be 0 and ``f(p - lam n)`` 1. The network
-    itself is not changed.
+    itself is not changed, and only the code entries of
+    :meth:`~coalesce_lite.nn.joint.JointSynthesisNet.latent_mask` move: with the local
+    decoder the centre positions packed in ``z`` stay where the parts are.
 
     Parameters
     ----------
@@ -323,10 +339,12 @@ def latent_optimize(net, points, normals, present, *, steps: int = LATENT_STEPS,
                         torch.from_numpy(present[None]).to(device))
     queries, targets = match_queries(torch.from_numpy(pts[part, point][None]).to(device),
                                      torch.from_numpy(nrm[part, point][None]).to(device))
-    z = z0.clone().requires_grad_(True)
-    optimizer = torch.optim.Adam([z], lr=lr)
+    free = net.latent_mask()[None]              # the codes move; joint centre and point positions do not
+    z_free = z0.clone().requires_grad_(True)
+    optimizer = torch.optim.Adam([z_free], lr=lr)
     history = []
     for _ in range(steps + 1):
+        z = torch.where(free, z_free, z0)
         loss = match_loss(net.decode(z, queries), targets)
         history.append(loss.item())
         if len(history) > steps:
@@ -334,7 +352,7 @@ def latent_optimize(net, points, normals, present, *, steps: int = LATENT_STEPS,
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
-    return z.detach(), np.asarray(history)
+    return torch.where(free, z_free, z0).detach(), np.asarray(history)
 
 
 def whole_shape(net, parts, category: str, *, resolution: int = 128, latent_steps: int = 0,

@@ -79,6 +79,21 @@ def test_a_joint_balanced_source_keeps_its_balance_in_uneroded_only(tmp_path):
     assert "sample_joint" in JointData(uneroded, "train")[0]
 
 
+def test_a_source_of_other_families_derives_the_same_shapes(tmp_path, monkeypatch):
+    # The method's datasets mix design families; each derived shape must be the source's own
+    # (its part points and samples belong together), so the derivation regenerates the families.
+    from coalesce_lite.data import build_training_dataset
+
+    source = build_training_dataset("mug", 2, tmp_path / "src", n_samples=2048, resolution=64,
+                                    families=("bowl", "conical"), progress=False)
+    derived = build_baseline_dataset("uneroded", source, tmp_path / "u", progress=False)
+    assert derived.config["families"] == ["bowl", "conical"]
+    assert all(np.array_equal(derived.load(i)["vertices"], source.load(i)["vertices"]) for i in range(2))
+    monkeypatch.setattr(baselines, "_families", lambda ds: ("classic",))   # the bug this guards against
+    with pytest.raises(ValueError, match="is not the shape stored"):
+        build_baseline_dataset("whole", source, tmp_path / "w", progress=False)
+
+
 def test_bad_derivations_are_named(tmp_path, mugs):
     with pytest.raises(ValueError, match="unknown baseline"):
         build_baseline_dataset("thin", mugs, tmp_path / "x", progress=False)
@@ -113,8 +128,10 @@ def test_shipped_baselines_load_with_their_settings():
         assert whole.frame == "object" and meta["baseline"] == "whole" and meta["settings"]["alpha"] == 0
         uneroded, meta = load_pretrained("uneroded", category)
         assert uneroded.frame == "joint" and meta["baseline"] == "uneroded"
-        # the same budget as the paper's (IM-NET) joint network, trained on the same data
-        joints, method = load_pretrained("joints", category, decoder="imnet")
+        # the same decoder and budget as the method's joint network with that decoder, on its data
+        decoder = meta.get("decoder", "imnet")
+        assert whole.decoder_kind == uneroded.decoder_kind == decoder
+        joints, method = load_pretrained("joints", category, decoder=decoder)
         assert meta["settings"]["epochs"] == method["settings"]["epochs"]
         assert meta["data_folder"] == method["data_folder"] + "_uneroded"
     with pytest.raises(ValueError, match="kind must be one of .*'whole'"):
@@ -132,6 +149,10 @@ def test_whole_shape_is_closed_and_latent_optimisation_lowers_its_loss(mug4):
     points, normals, present = _clouds(mug4.parts, "mug", 0)
     z, history = latent_optimize(net, points, normals, present, steps=10)
     assert z.shape == (1, net.z_dim) and len(history) == 11 and history[-1] < history[0]
+    with torch.no_grad():
+        z0 = net.encode(*(torch.as_tensor(np.asarray(a))[None] for a in (points, normals, present)))
+    fixed = ~net.latent_mask()
+    assert torch.equal(z[:, fixed], z0[:, fixed]) and not torch.equal(z, z0)   # codes move, positions do not
     assert all(torch.equal(a, b) for a, b in zip(before, net.parameters()))     # the network is untouched
 
 

@@ -873,6 +873,27 @@ class JointSynthesisNet(nn.Module):
         features = z[:, at:at + P * M * Fd].reshape(B, P, M, Fd)
         return ShapeCode(z[:, :D], origin, present, centres, features)
 
+    def latent_mask(self) -> torch.Tensor:
+        """(z_dim,) bool: the entries of ``z`` that are learned codes, not geometry.
+
+        True for the global code and, with the local decoder, the per-centre features;
+        False for the joint centre, the presence flags and the centre positions. Latent-code
+        optimisation (:func:`coalesce_lite.baselines.latent_optimize`) moves only the True
+        entries, so that it changes what the network says about the parts, not where they are.
+
+        >>> JointSynthesisNet("mug", frame="object", seed=0).latent_mask().all().item()
+        True
+        >>> net = JointSynthesisNet("mug", decoder="local", seed=0)
+        >>> m = net.latent_mask(); int(m.sum()) == net.code_dim + 2 * net.n_centres * net.point_features
+        True
+        """
+        P, D = len(self.part_names), self.code_dim
+        mask = torch.zeros(self.z_dim, dtype=torch.bool, device=self.device)
+        mask[:D] = True
+        if self.decoder_kind == "local":
+            mask[self.z_dim - P * self.n_centres * self.point_features:] = True
+        return mask
+
     def _split(self, z, queries):
         """Decoder arguments for ``z`` and object-frame queries: (z, queries) or, local, five."""
         z = _float_tensor(z, "z", self.decoder.out.weight)
