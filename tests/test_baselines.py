@@ -144,7 +144,7 @@ def test_whole_shape_is_closed_and_latent_optimisation_lowers_its_loss(mug4):
     mesh = whole_shape(net, mug4.parts, "mug", resolution=64)
     assert mesh.is_watertight
     cd = chamfer_distance(mesh, mug4.ground_truth) * 1e3
-    assert cd < 0.9, cd              # measured 0.43 at 4096 points (the eroded parts: 0.33); margin 2x
+    assert cd < 0.7, cd              # measured 0.34 at 4096 points (the eroded parts: 0.33); margin 2x
     from coalesce_lite.baselines import _clouds
     points, normals, present = _clouds(mug4.parts, "mug", 0)
     z, history = latent_optimize(net, points, normals, present, steps=10)
@@ -162,7 +162,7 @@ def test_uneroded_joint_adds_a_joint_to_the_original_parts(mug4):
     n_parts = sum(len(m.faces) for m in mug4.originals.values())
     assert len(mesh.faces) > n_parts
     cd = chamfer_distance(mesh, mug4.ground_truth) * 1e3
-    assert cd < 0.6, cd              # measured 0.30 at 4096 points; margin 2x
+    assert cd < 0.6, cd              # measured 0.31 at 4096 points; margin 1.9x
 
 
 def test_wrong_networks_are_named(mug4):
