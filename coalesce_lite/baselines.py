@@ -11,7 +11,7 @@ shapes and the same epochs as the method's joint network
     everything else are the method's. At test time its joint is extracted
     around the original parts and simply added to them.
 ``whole`` (the entire-shape baseline)
-    The same two-branch encoders and IM-NET decoder, fed the same eroded
+    The same two-branch encoders and decoder (IM-NET or local), fed the same eroded
     parts, but trained to output the occupancy of the *entire* shape
     (:func:`whole_shape_samples`: half near the surface, half uniform in the
     box), with L_mse alone (``alpha=0``) and in the object frame: no joint
@@ -20,10 +20,10 @@ shapes and the same epochs as the method's joint network
     optimised against a whole-shape matching loss.
 
 Their datasets are derived from the method's (:func:`build_baseline_dataset`):
-the same generator seeds and the same arrays, with only the ones that define
-the baseline recomputed, so that the comparison differs in nothing else.
+the same generator seeds, design families and arrays, with only the ones that
+define the baseline recomputed, so that the comparison differs in nothing else.
 
->>> build_baseline_dataset("whole", "data/mug2000", "data/mug2000_whole")   # doctest: +SKIP
+>>> build_baseline_dataset("whole", "data/mugF", "data/mugF_whole")   # doctest: +SKIP
 """
 from __future__ import annotations
 
