@@ -887,11 +887,12 @@ class JointSynthesisNet(nn.Module):
         >>> m = net.latent_mask(); int(m.sum()) == net.code_dim + 2 * net.n_centres * net.point_features
         True
         """
-        P, D = len(self.part_names), self.code_dim
+        # the positions of z's entries, unpacked like a code, say where each piece lies
+        where = self.unpack_code(torch.arange(self.z_dim, device=self.device)[None].float())
         mask = torch.zeros(self.z_dim, dtype=torch.bool, device=self.device)
-        mask[:D] = True
-        if self.decoder_kind == "local":
-            mask[self.z_dim - P * self.n_centres * self.point_features:] = True
+        for piece in (where.codes, where.features):
+            if piece is not None:
+                mask[piece.flatten().long()] = True
         return mask
 
     def _split(self, z, queries):
