@@ -411,7 +411,8 @@ def whole_shape(net, parts, category: str, *, resolution: int = 128, latent_step
     return mesh
 
 
-def baseline_methods(category: str, *, models=None, resolution: int = 128, seed: int = 0) -> dict:
+def baseline_methods(category: str, *, models=None, resolution: int = 128, latent_steps: int = LATENT_STEPS,
+                     seed: int = 0) -> dict:
     """The trained baselines as methods for :func:`coalesce_lite.evaluation.evaluate_protocol`.
 
     Parameters
@@ -422,6 +423,9 @@ def baseline_methods(category: str, *, models=None, resolution: int = 128, seed:
         (``load_pretrained``). A missing key leaves that baseline out.
     resolution, seed : int
         As in :func:`whole_shape` and :func:`uneroded_joint`.
+    latent_steps : int >= 1, default 50
+        Steps of :func:`latent_optimize` for ``whole_shape_latent`` (the committed tables
+        use the default; fewer are quicker: about 0.35 s a step for a chair on one CPU thread).
 
     Returns
     -------
@@ -429,6 +433,7 @@ def baseline_methods(category: str, *, models=None, resolution: int = 128, seed:
         ``whole_shape``, ``whole_shape_latent`` and ``uneroded_joint``, each
         ``fn(parts, originals, inp) -> trimesh.Trimesh``.
     """
+    latent_steps = check_positive_int(latent_steps, "latent_steps")
     if models is None:
         from .pretrained import load_pretrained
         models = {kind: load_pretrained(kind, category)[0] for kind in VARIANTS}
@@ -438,7 +443,7 @@ def baseline_methods(category: str, *, models=None, resolution: int = 128, seed:
         methods["whole_shape"] = lambda parts, originals, inp: whole_shape(
             whole, parts, category, resolution=resolution, seed=seed)
         methods["whole_shape_latent"] = lambda parts, originals, inp: whole_shape(
-            whole, parts, category, resolution=resolution, latent_steps=LATENT_STEPS, seed=seed)
+            whole, parts, category, resolution=resolution, latent_steps=latent_steps, seed=seed)
     if "uneroded" in models:
         uneroded = models["uneroded"]
         methods["uneroded_joint"] = lambda parts, originals, inp: uneroded_joint(

@@ -180,8 +180,10 @@ def test_baselines_plug_into_the_evaluation():
     from coalesce_lite.baselines import baseline_methods
     from coalesce_lite.evaluation import BASELINES, METHODS, evaluate_protocol
 
-    methods = baseline_methods("mug", resolution=64)
+    methods = baseline_methods("mug", resolution=64, latent_steps=10)
     assert tuple(methods) == BASELINES
+    with pytest.raises(ValueError, match="latent_steps must be a positive integer"):
+        baseline_methods("mug", latent_steps=0)
     result = evaluate_protocol("mug", "jitter", count=1, methods=methods, tto_rounds=2, resolution=64,
                                n_chamfer=4096, n_lfd_rotations=2, progress=False)
     assert result.methods == list(METHODS) + list(BASELINES)
