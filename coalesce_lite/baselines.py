@@ -105,11 +105,6 @@ def _variant(variant) -> str:
     return variant
 
 
-def _families(source) -> tuple:
-    """The design families of a dataset's shapes (its manifest's, or the generator's default)."""
-    return tuple(source.config.get("families", data_gen.dataset.DEFAULT_FAMILIES))
-
-
 def baseline_extras(variant: str, source):
     """The ``(extras, extras_config)`` pair of a baseline dataset derived from ``source``.
 
@@ -139,7 +134,7 @@ def baseline_extras(variant: str, source):
     from .training_data import read_arrays
 
     variant = _variant(variant)
-    families = _families(source)
+    families = source.family_options
     base = dict(source.config["extras_config"])
     first = int(source.config["seed"])
     balanced = base.get("balance", "none") != "none"
@@ -222,7 +217,7 @@ def build_baseline_dataset(variant, source, out, *, count=None, progress=True,
     extras, config = baseline_extras(variant, source)
     return data_gen.build_dataset(source.category, count, out, seed=int(source.config["seed"]),
                                   extras=extras, extras_config=config, progress=progress,
-                                  overwrite=overwrite, families=_families(source))
+                                  overwrite=overwrite, families=source.family_options)
 
 
 # ----------------------------------------------------------------------------- test time

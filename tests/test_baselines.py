@@ -89,7 +89,7 @@ def test_a_source_of_other_families_derives_the_same_shapes(tmp_path, monkeypatc
     derived = build_baseline_dataset("uneroded", source, tmp_path / "u", progress=False)
     assert derived.config["families"] == ["bowl", "conical"]
     assert all(np.array_equal(derived.load(i)["vertices"], source.load(i)["vertices"]) for i in range(2))
-    monkeypatch.setattr(baselines, "_families", lambda ds: ("classic",))   # the bug this guards against
+    monkeypatch.setattr(source, "family_options", ("classic",))   # the bug this guards against
     with pytest.raises(ValueError, match="is not the shape stored"):
         build_baseline_dataset("whole", source, tmp_path / "w", progress=False)
 
