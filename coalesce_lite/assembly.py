@@ -394,9 +394,9 @@ def _joint(net, points, normals, present, resolution, device, warnings, what):
     return mesh
 
 
-def assemble(parts, category, *, model=None, align: bool = True, tto_rounds: int = LITE_TTO.rounds,
-             resolution: int = 128, seed: int = 0, device="cpu", progress: bool = False,
-             tto_options=None) -> Assembly:
+def assemble(parts, category, *, model=None, align: bool = True, align_mirror: bool = True,
+             tto_rounds: int = LITE_TTO.rounds, resolution: int = 128, seed: int = 0, device="cpu",
+             progress: bool = False, tto_options=None) -> Assembly:
     """Assemble eroded parts into one mesh: place, synthesise the joint, optimise, extract, stitch.
 
     Parameters
@@ -413,6 +413,11 @@ def assemble(parts, category, *, model=None, align: bool = True, tto_rounds: int
     align : bool, default True
         Normalise every part and place it with the alignment network. False: keep the given
         placement (which must be in the normalised frame, see the module's conventions).
+    align_mirror : bool, default True
+        Place the parts as the mean of the alignment network's answers for the parts and for
+        their mirror image across the category's plane of symmetry
+        (:meth:`coalesce_lite.nn.alignment.AlignmentNet.place`; beyond the paper, one more
+        forward pass). False: the network's answer for the parts alone, as in the paper.
     tto_rounds : int >= 0, default 10 (``LITE_TTO.rounds``; the paper: 25)
         Rounds of test-time optimisation; 0 skips it (a warning says so).
     resolution : int, default 128
@@ -459,6 +464,8 @@ def assemble(parts, category, *, model=None, align: bool = True, tto_rounds: int
         names = _check_category(category)
         meshes = _check_parts(parts, names, bool(align))
         tto_rounds = check_positive_int(tto_rounds, "tto_rounds", minimum=0)
+        if not isinstance(align_mirror, (bool, np.bool_)):
+            raise ValueError(f"align_mirror must be True or False, got {align_mirror!r}")
         tto_kwargs = tto_settings(tto_options)
         resolution = check_positive_int(resolution, "resolution", minimum=2)
         seed = check_seed(seed)
@@ -487,8 +494,9 @@ def assemble(parts, category, *, model=None, align: bool = True, tto_rounds: int
             x, centroid, diag = normalize_parts(torch.from_numpy(points), torch.from_numpy(present))
             nrm = torch.from_numpy(normals)
             with torch.no_grad():
-                t_pred, s_pred = alignment(x[None].to(device), nrm[None].to(device),
-                                           torch.from_numpy(present)[None].to(device))
+                t_pred, s_pred = alignment.place(x[None].to(device), nrm[None].to(device),
+                                                 torch.from_numpy(present)[None].to(device),
+                                                 mirror=align_mirror)
             s_pred = s_pred[0].cpu().double().numpy()
             t_pred = t_pred[0].cpu().double().numpy()
             # placed = (p - centroid) / diag * s + t = p * scale + translation

@@ -104,6 +104,10 @@ def _parser() -> argparse.ArgumentParser:
     train.add_argument("--drop", nargs="+", default=None, metavar="PART=P",
                        help="alignment: part dropout, e.g. back=0.25 (a training chair loses its "
                             "back with probability 0.25 and is re-framed to the parts left)")
+    train.add_argument("--mirror", type=float, default=None, metavar="P",
+                       help="alignment: mirror augmentation, the probability that a training "
+                            "shape is reflected across its plane of symmetry (x for chairs, z for "
+                            "mugs), e.g. 0.5")
     train.add_argument("--seed", type=int, default=0, help="(default: %(default)s)")
     train.add_argument("--device", default="cpu", help="torch device (default: %(default)s)")
     train.add_argument("--threads", type=int, default=1,
@@ -128,6 +132,9 @@ def _parser() -> argparse.ArgumentParser:
     ev.add_argument("--drop", nargs="+", default=None, metavar="PART=P",
                     help="alignment: take parts away first, e.g. back=1 (every back removed, "
                          "the shapes re-framed to the parts left)")
+    ev.add_argument("--mirror", action="store_true",
+                    help="alignment: average the network's answers for the parts and for their "
+                         "mirror image (what assemble does by default)")
     ev.add_argument("--out", default=None, metavar="FILE", help="also write the results as JSON")
     ev.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: %(default)s)")
     ev.add_argument("--category", default=None, choices=["chair", "mug"], help="with --protocol")
@@ -189,6 +196,9 @@ def _parser() -> argparse.ArgumentParser:
     asm.add_argument("--png", default=None, help="also write a before/after picture (PNG)")
     asm.add_argument("--no-align", action="store_true",
                      help="keep the parts where they are (they must be placed in the normalised frame)")
+    asm.add_argument("--no-mirror", action="store_true",
+                     help="place the parts with the alignment network's single answer (the paper's) "
+                          "instead of the mean of its answers for the parts and their mirror image")
     asm.add_argument("--tto-rounds", type=int, default=LITE_TTO.rounds, help="test-time optimisation rounds "
                                                                "(default: %(default)s; 0 skips it)")
     asm.add_argument("--resolution", type=int, default=128, help="joint grid (default: %(default)s)")
@@ -280,7 +290,8 @@ def _assemble(args) -> int:
             parts[name] = shapes[Path(path)][label]
     if not parts:
         raise ValueError(f"{args.from_file!r} has no part left after erosion")
-    result = assemble(parts, args.category, align=not args.no_align, tto_rounds=args.tto_rounds,
+    result = assemble(parts, args.category, align=not args.no_align, align_mirror=not args.no_mirror,
+                      tto_rounds=args.tto_rounds,
                       resolution=args.resolution, seed=args.seed, device=args.device, progress=True)
     picture = None
     if args.png is not None:
@@ -356,14 +367,17 @@ def _evaluate(args) -> int:
     try:
         if args.kind == "alignment":
             result = network_metrics.evaluate_alignment(model, dataset, split=args.split,
-                                                        drop=_parse_drop(args.drop))
+                                                        drop=_parse_drop(args.drop),
+                                                        mirror=args.mirror)
         else:
-            if args.drop is not None:
-                raise ValueError("--drop applies to alignment only")
+            if args.drop is not None or args.mirror:
+                raise ValueError("--drop and --mirror apply to alignment only")
             result = network_metrics.evaluate_joints(model, dataset, split=args.split, limit=args.limit)
     finally:
         torch.set_num_threads(threads)
     summary = {k: v for k, v in result.items() if k != "per_shape"}
+    if args.kind == "alignment":
+        summary["mirror"] = bool(args.mirror)
     summary.update(category=dataset.category, model=args.model or "pretrained",
                    model_epoch=meta.get("epoch"), data_config_hash=dataset.config_hash)
     text = json.dumps(summary, indent=2)
@@ -407,10 +421,11 @@ def _train(args) -> int:
                 raise ValueError("--queries, --alpha, --frame and --decoder apply to joints only")
             epochs = args.epochs[0] if args.epochs else train.DEFAULT_ALIGNMENT_EPOCHS
             run = train.train_alignment(dataset, epochs=epochs, drop=_parse_drop(args.drop),
+                                        mirror=args.mirror or 0.0,
                                         lr_schedule=args.lr_schedule or "step", **common)
         else:
-            if args.lr_schedule is not None or args.drop is not None:
-                raise ValueError("--lr-schedule and --drop apply to alignment only")
+            if args.lr_schedule is not None or args.drop is not None or args.mirror is not None:
+                raise ValueError("--lr-schedule, --drop and --mirror apply to alignment only")
             if args.epochs is not None and len(args.epochs) != 3:
                 raise ValueError(f"--epochs takes three counts for joints (pretrain mse full), "
                                  f"got {args.epochs}")

@@ -111,7 +111,7 @@ def evaluate_joints(model, data, *, split: str = "test", limit: int | None = Non
 
 
 def evaluate_alignment(model, data, *, split: str = "test", device="cpu", batch_size: int = 16,
-                       progress: bool = True, drop=None) -> dict:
+                       progress: bool = True, drop=None, mirror: bool = False) -> dict:
     """Translation and scale errors of an alignment network, and of the mean-placement baseline.
 
     Parameters
@@ -127,6 +127,9 @@ def evaluate_alignment(model, data, *, split: str = "test", device="cpu", batch_
         Remove parts first, as the training's part dropout does
         (:class:`~coalesce_lite.training_data.AlignmentData`); ``{"back": 1.0}``
         measures every shape with its back taken away, the rest re-framed.
+    mirror : bool, default False
+        Place with :meth:`~coalesce_lite.nn.alignment.AlignmentNet.place`'s mirrored second
+        opinion (as :func:`coalesce_lite.assembly.assemble` does by default).
 
     Returns
     -------
@@ -153,8 +156,8 @@ def evaluate_alignment(model, data, *, split: str = "test", device="cpu", batch_
     model.eval()
     with torch.no_grad():
         for batch in tqdm(loader, desc=f"alignment errors ({split})", disable=not progress):
-            t, s = model(batch["points"].to(device), batch["normals"].to(device),
-                         batch["present"].to(device))
+            t, s = model.place(batch["points"].to(device), batch["normals"].to(device),
+                               batch["present"].to(device), mirror=mirror)
             t, s = t.cpu(), s.cpu()
             present = batch["present"]
             true_t, true_s = batch["translation"], batch["scale"]

@@ -25,7 +25,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 __all__ = ["ModelConfig", "PAPER", "LITE", "CONFIGS", "TTOSettings", "PAPER_TTO", "LITE_TTO",
-           "PART_NAMES", "DECODERS", "N_POINTS", "N_LOCAL", "N_SURFACE", "N_MATCH", "LAMBDA", "ALPHA", "DEFAULT_TAU",
+           "PART_NAMES", "MIRROR_AXIS", "DECODERS", "N_POINTS", "N_LOCAL", "N_SURFACE", "N_MATCH", "LAMBDA", "ALPHA", "DEFAULT_TAU",
            "REACH_THRESHOLD", "N_CHAMFER", "N_CHAMFER_TABLES", "N_LFD_ROTATIONS", "MIN_FRAGMENT"]
 
 
@@ -48,6 +48,10 @@ ALPHA = 0.2
 #: names a category string stands for (``JointSynthesisNet("mug")``). The generator
 #: (``data_gen.PART_NAMES``) uses the same names; a test checks that the two agree.
 PART_NAMES = {"chair": ("back", "seat", "leg", "arm"), "mug": ("body", "handle")}
+#: The axis whose reflection maps every generated shape of a category onto itself: chairs are
+#: symmetric left to right (x), mugs about the plane of the handle (z). The alignment network's
+#: mirror augmentation and mirrored second opinion reflect along it.
+MIRROR_AXIS = {"chair": 0, "mug": 2}
 
 #: Decoder kinds of the joint synthesis network (``JointSynthesisNet(decoder=...)``, the
 #: ``decoder`` key of a checkpoint's metadata): the paper's IM-NET decoder, or the local decoder

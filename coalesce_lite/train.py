@@ -421,7 +421,7 @@ def _alignment_epoch(model, data, batch_size, seed, epoch, device, optimizer, ba
 def train_alignment(data, *, config="lite", epochs=DEFAULT_ALIGNMENT_EPOCHS, batch_size=8, lr=1e-3,
                     seed=0, device="cpu", out=None, resume=None, progress=True,
                     repeat_bars=REPEAT_BARS, index_cache=True, lr_schedule="step",
-                    drop=None) -> TrainResult:
+                    drop=None, mirror=0.0) -> TrainResult:
     """Train the part alignment network on a training dataset.
 
     Parameters
@@ -455,6 +455,11 @@ def train_alignment(data, *, config="lite", epochs=DEFAULT_ALIGNMENT_EPOCHS, bat
         (:class:`~coalesce_lite.training_data.AlignmentData`): a chair that
         loses its back is re-framed to its remaining parts, the way a
         backless design is framed. The test loss is measured without it.
+    mirror : float, default 0
+        Mirror augmentation: the probability that a training item is reflected
+        across the category's plane of symmetry (x for chairs, z for mugs;
+        :class:`~coalesce_lite.training_data.AlignmentData`). The test loss is
+        measured without it.
     index_cache : bool, default True
         Compute the PointNet++ sampling and grouping indices of every part
         cloud once and look them up in later epochs
@@ -494,12 +499,15 @@ def train_alignment(data, *, config="lite", epochs=DEFAULT_ALIGNMENT_EPOCHS, bat
     alignment_lr(0, epochs, lr, lr_schedule)             # checks lr_schedule
     out = _out_path(out)
     dataset = open_training_dataset(data)
-    train_data = AlignmentData(dataset, "train", repeat_bars=repeat_bars, drop=drop, seed=seed)
+    train_data = AlignmentData(dataset, "train", repeat_bars=repeat_bars, drop=drop, mirror=mirror,
+                               seed=seed)
     test_data = AlignmentData(dataset, "test") if dataset.test_indices else None
     settings = {"epochs": epochs, "batch_size": batch_size, "lr": lr, "seed": seed,
                 "repeat_bars": int(repeat_bars), "loss": "point-to-point L2"}
     if train_data.drop:                    # absent without dropout: older runs still resume
         settings["drop"] = dict(train_data.drop)
+    if train_data.mirror:                  # absent without mirroring: older runs still resume
+        settings["mirror"] = train_data.mirror
     if lr_schedule != "constant":          # absent for the constant rate: older runs still resume
         settings["lr_schedule"] = lr_schedule
 

@@ -28,6 +28,7 @@ import data_gen
 
 from ._checks import check_positive_int, check_seed
 from .nn.alignment import normalize_parts
+from .settings import MIRROR_AXIS
 
 __all__ = ["AlignmentData", "JointData", "open_training_dataset", "part_surface_points", "read_arrays",
            "REPEAT_BARS", "N_TARGET"]
@@ -172,8 +173,15 @@ class AlignmentData(torch.utils.data.Dataset):
         box of the remaining parts' mesh and scaled to its unit diagonal, so
         a chair that loses its back is placed as a backless design would
         be. Drawn from ``(seed, epoch, item)``; see :meth:`set_epoch`.
+    mirror : float, default 0
+        Mirror augmentation: the probability that an item is reflected across
+        its category's plane of symmetry (:data:`coalesce_lite.settings.MIRROR_AXIS`:
+        x for chairs, z for mugs), inputs and targets alike. Every generated
+        shape is its own mirror image, so a reflected item is the same shape
+        with its points drawn again (a sampling the network has not seen).
+        Drawn from ``(seed, epoch, item)`` in a stream of its own, after any dropout.
     seed : int, default 0
-        Seed of the dropout draws.
+        Seed of the dropout and mirror draws.
 
     Item (dict of tensors; P parts, N = 2048 points)
     -------------------------------------------------
@@ -205,12 +213,16 @@ class AlignmentData(torch.utils.data.Dataset):
     """
 
     def __init__(self, dataset, split: str = "train", *, repeat_bars: int = REPEAT_BARS,
-                 drop=None, seed: int = 0):
+                 drop=None, mirror: float = 0.0, seed: int = 0):
         self.dataset = open_training_dataset(dataset)
         self.split = split
         self.items = _items(self.dataset, split, repeat_bars)
         self.part_names = list(data_gen.PART_NAMES[self.dataset.category])
         self.drop = _check_drop(drop, self.part_names)
+        if isinstance(mirror, bool) or not isinstance(mirror, (int, float)) or not 0.0 <= mirror <= 1.0:
+            raise ValueError(f"mirror must be a probability in [0, 1], got {mirror!r}")
+        self.mirror = float(mirror)
+        self.mirror_axis = MIRROR_AXIS[self.dataset.category]
         self.seed = check_seed(seed)
         self.epoch = 0
         self._frames = {}                            # (shape index, parts kept) -> (centre, diagonal)
@@ -219,7 +231,7 @@ class AlignmentData(torch.utils.data.Dataset):
         return len(self.items)
 
     def set_epoch(self, epoch: int) -> None:
-        """Draw the part dropout of epoch ``epoch`` (a no-op without ``drop``)."""
+        """Draw the part dropout and mirroring of epoch ``epoch`` (a no-op without either)."""
         self.epoch = int(epoch)
 
     def _dropped(self, k: int, present: np.ndarray) -> list:
@@ -256,11 +268,19 @@ class AlignmentData(torch.utils.data.Dataset):
             target = target.astype(np.float32)
         normals = a["part_normals"].astype(np.float32)
         normals[~present] = 0.0
+        normalized = normalized.float()
+        translation = translation.float()
+        if self.mirror and np.random.default_rng([self.seed, self.epoch, k, 1]).random() < self.mirror:
+            ax = self.mirror_axis
+            normalized[..., ax] *= -1
+            normals[..., ax] *= -1
+            translation[..., ax] *= -1
+            target[..., ax] *= -1
         return {
-            "points": normalized.float(),
+            "points": normalized,
             "normals": torch.from_numpy(normals),
             "present": torch.from_numpy(present),
-            "translation": translation.float(),
+            "translation": translation,
             "scale": scale.float(),
             "target_points": torch.from_numpy(target),
             "index": torch.tensor(i, dtype=torch.int64),

@@ -186,6 +186,8 @@ def test_bad_input(mug4):
         assemble({"body": mug4["body"], "handle": big}, "mug", align=False)
     with pytest.raises(ValueError, match="tto_rounds"):
         assemble(mug4, "mug", tto_rounds=-1)
+    with pytest.raises(ValueError, match="align_mirror must be True or False"):
+        assemble(mug4, "mug", align_mirror=None)
     chair_nets = load_pretrained("alignment", "chair")[0], load_pretrained("joints", "chair")[0]
     with pytest.raises(ValueError, match="'chair' alignment network, but the parts are 'mug'"):
         assemble(mug4, "mug", model=chair_nets)

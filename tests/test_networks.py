@@ -208,6 +208,31 @@ def test_alignment_outputs_and_missing_parts(chairs):
     assert t0.eq(0).all() and s0.eq(1).all()
 
 
+def test_mirrored_placement_is_the_mean_of_two_answers_and_mirror_equivariant(chairs, mugs):
+    for shapes, axis in [(chairs, 0), (mugs, 2)]:
+        category = shapes.category
+        net = AlignmentNet(category, seed=1)
+        points, normals, present = batch(shapes)
+        x, _, _ = normalize_parts(points, present)
+        flip = torch.ones(3)
+        flip[axis] = -1
+        with torch.no_grad():
+            assert all(torch.equal(a, b) for a, b in zip(net.place(x, normals, present), net(x, normals, present)))
+            t, s = net.place(x, normals, present, mirror=True)
+            t1, s1 = net(x, normals, present)
+            t2, s2 = net(x * flip, normals * flip, present)
+            assert torch.allclose(t, (t1 + t2 * flip) / 2) and torch.allclose(s, (s1 * s2).sqrt())
+            # the averaged answer for the reflected parts is the reflection of the answer
+            tm, sm = net.place(x * flip, normals * flip, present, mirror=True)
+            assert torch.allclose(tm, t * flip, atol=1e-7) and torch.allclose(sm, s, rtol=1e-6)
+            assert t[~present].eq(0).all() and s[~present].eq(1).all()
+    with pytest.raises(ValueError, match="mirror must be True or False"):
+        net.place(x, normals, present, mirror="yes")
+    odd = AlignmentNet(("a", "b"), category="thing", seed=0)
+    with pytest.raises(ValueError, match="known plane of symmetry"):
+        odd.place(x, normals, present, mirror=True)
+
+
 def test_alignment_overfits_a_tiny_batch(chairs):
     torch.manual_seed(0)
     points, normals, present = batch(chairs)

@@ -78,6 +78,33 @@ def test_part_dropout_draws_per_epoch_and_bad_rates(chairs):
             AlignmentData(chairs, "train", drop=drop)
 
 
+def test_mirror_augmentation_reflects_inputs_and_targets(chairs, mugs):
+    for shapes, axis in [(chairs, 0), (mugs, 2)]:
+        first = AlignmentData(shapes, "train").part_names[0]
+        data = AlignmentData(shapes, "train", mirror=1.0, drop={first: 0.5}, seed=3)
+        ref = AlignmentData(shapes, "train", drop={first: 0.5}, seed=3)
+        flip = torch.ones(3)
+        flip[axis] = -1
+        for k in range(len(data)):
+            item, plain = data[k], ref[k]
+            # the mirror is drawn in a stream of its own: the parts dropped are the same
+            assert torch.equal(item["present"], plain["present"])
+            for key in ("points", "normals", "translation", "target_points"):
+                assert torch.equal(item[key], plain[key] * flip), key
+            assert torch.equal(item["scale"], plain["scale"])
+            present = item["present"]
+            placed = item["points"] * item["scale"][:, None, None] + item["translation"][:, None]
+            assert torch.allclose(placed[present], item["target_points"][present], atol=1e-6)
+    half, plain = AlignmentData(chairs, "train", mirror=0.5), AlignmentData(chairs, "train")
+    flipped = [not torch.equal(half[k]["points"], plain[k]["points"]) for k in range(len(half))]
+    assert 0 < sum(flipped) < len(flipped)
+    half.set_epoch(1)
+    assert [not torch.equal(half[k]["points"], plain[k]["points"]) for k in range(len(half))] != flipped
+    for bad in (1.5, -0.1, True, "0.5"):
+        with pytest.raises(ValueError, match=r"mirror must be a probability in \[0, 1\]"):
+            AlignmentData(chairs, "train", mirror=bad)
+
+
 def test_bar_chairs_repeated_in_train_only(chairs):
     bars = [i for i in chairs.train_indices if chairs.styles[i]["back"] == "bars"]
     assert bars, "the fixture should hold a bar-back chair"
@@ -213,14 +240,17 @@ def test_alignment_deterministic_and_resumes_exactly(tmp_path, mugs):
 
 
 def test_alignment_with_part_dropout_records_and_resumes_it(tmp_path, chairs, capsys):
-    kw = dict(epochs=2, batch_size=4, seed=0, progress=False, drop={"back": 0.5})
+    kw = dict(epochs=2, batch_size=4, seed=0, progress=False, drop={"back": 0.5}, mirror=0.5)
     ref = train_alignment(chairs, out=tmp_path / "ref.pt", **kw)
-    assert load_checkpoint(tmp_path / "ref.pt")[1]["settings"]["drop"] == {"back": 0.5}
+    settings = load_checkpoint(tmp_path / "ref.pt")[1]["settings"]
+    assert settings["drop"] == {"back": 0.5} and settings["mirror"] == 0.5
     train_alignment(chairs, out=tmp_path / "run.pt", **dict(kw, epochs=1))
     done = train_alignment(chairs, out=tmp_path / "run.pt", resume=tmp_path / "run.pt", **kw)
     assert _losses(done.history) == _losses(ref.history)
     with pytest.raises(CheckpointError, match="drop"):
         train_alignment(chairs, resume=tmp_path / "run.pt", **dict(kw, drop=None))
+    with pytest.raises(CheckpointError, match="mirror"):
+        train_alignment(chairs, resume=tmp_path / "run.pt", **dict(kw, mirror=0.0))
     base = ["train", "alignment", "--category", "chair", "--data", str(chairs.folder),
             "--epochs", "1", "--out", str(tmp_path / "cli.pt")]
     assert main(base + ["--drop", "back0.5"]) == 2

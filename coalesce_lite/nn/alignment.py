@@ -29,6 +29,12 @@ Architecture
 - A missing part gets the identity transform (``t = 0``, ``s = 1``), so its
   all-zero block stays at zero when placed.
 
+Beyond the paper, :meth:`AlignmentNet.place` can also ask the network about the
+mirror image of the parts (every generated chair and mug is symmetric across
+one plane, :data:`coalesce_lite.settings.MIRROR_AXIS`) and average the two
+answers, reflected back: a second opinion on the same parts that costs one
+more forward pass.
+
 >>> import torch
 >>> from coalesce_lite.nn.alignment import AlignmentNet
 >>> net = AlignmentNet("mug", seed=0)
@@ -45,7 +51,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .joint import LEAKY, seeded, check_part_batch, resolve_part_names
-from ..settings import CONFIGS as SETTINGS_CONFIGS
+from ..settings import CONFIGS as SETTINGS_CONFIGS, MIRROR_AXIS
 from .pointnet2 import make_encoder
 
 __all__ = ["CONFIGS", "AlignmentNet", "normalize_parts"]
@@ -231,3 +237,50 @@ class AlignmentNet(nn.Module):
         translation = torch.where(present[..., None], raw[..., :3], 0.0)
         scale = torch.where(present, torch.exp(raw[..., 3]), 1.0)
         return translation, scale
+
+    def place(self, points, normals, present, *, mirror: bool = False):
+        """Translation and scale of every part, optionally averaged with the mirrored parts' answer.
+
+        Parameters
+        ----------
+        points, normals : (B, P, N, 3) float
+            As for :meth:`forward`.
+        present : (B, P) bool
+        mirror : bool, default False
+            Also place the parts reflected across the category's plane of symmetry
+            (:data:`coalesce_lite.settings.MIRROR_AXIS`: x for chairs, z for mugs), reflect
+            that answer back, and return the mean translation and the geometric mean scale
+            of the two. For a part set that is its own mirror image (every generated chair
+            and mug) both answers estimate the same placement.
+
+        Returns
+        -------
+        translation : (B, P, 3) float tensor
+        scale : (B, P) float tensor, > 0
+
+        Raises
+        ------
+        ValueError
+            ``mirror=True`` for a category without a known plane of symmetry.
+
+        Examples
+        --------
+        >>> net = AlignmentNet("mug", seed=0)
+        >>> x = torch.rand(1, 2, 256, 3) - 0.5; n = torch.nn.functional.normalize(x, dim=-1)
+        >>> t, s = net.place(x, n, torch.tensor([[True, True]]), mirror=True)
+        >>> t.shape, s.shape
+        (torch.Size([1, 2, 3]), torch.Size([1, 2]))
+        """
+        if not isinstance(mirror, (bool, np.bool_)):
+            raise ValueError(f"mirror must be True or False, got {mirror!r}")
+        points, normals, present = self._check(points, normals, present)
+        translation, scale = self(points, normals, present)
+        if not mirror:
+            return translation, scale
+        if self.category not in MIRROR_AXIS:
+            raise ValueError(f"mirror=True needs a category with a known plane of symmetry "
+                             f"({sorted(MIRROR_AXIS)}); this network is for {self.category!r}")
+        flip = points.new_ones(3)
+        flip[MIRROR_AXIS[self.category]] = -1.0
+        t_m, s_m = self(points * flip, normals * flip, present)
+        return (translation + t_m * flip) / 2, torch.sqrt(scale * s_m)
