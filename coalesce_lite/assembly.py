@@ -11,8 +11,11 @@
 3. **align** (``align=True``): normalise every part on its own
    (:func:`coalesce_lite.nn.alignment.normalize_parts`) and place it with the
    alignment network; the predicted scale and translation are applied to the
-   part mesh too. With ``align=False`` the parts keep the placement they were
-   given (the paper's ground-truth-aligned protocol);
+   part mesh too. By default (``align_mirror=True``, beyond the paper) the
+   network's answer is averaged with its answer for the parts' mirror image,
+   reflected back (:meth:`coalesce_lite.nn.alignment.AlignmentNet.place`).
+   With ``align=False`` the parts keep the placement they were given (the
+   paper's ground-truth-aligned protocol);
 4. **raw joint**: the joint network's joint for the placed parts
    (:func:`coalesce_lite.extraction.extract_joint`);
 5. **optimise** (``tto_rounds > 0``): test-time optimisation of the part
@@ -76,7 +79,7 @@ import trimesh
 from ._checks import check_device, check_positive_int, check_seed
 from .metrics import loop_distances, loop_gaps, piece_labels
 from .nn import check_network
-from .settings import LITE_TTO, N_LOCAL, N_POINTS
+from .settings import ALIGN_SAMPLES, LITE_TTO, N_LOCAL, N_POINTS
 from .erosion import boundary_loops, drop_fragments
 from .surface import boundary_distance
 
@@ -280,7 +283,7 @@ def part_points(mesh, n: int = N_POINTS, seed=0):
     return points.astype(np.float32), normals.astype(np.float32), distance
 
 
-def part_clouds(parts, names, seed=0):
+def part_clouds(parts, names, seed=0, draw: int = 0):
     """The network inputs of placed part meshes: :func:`part_points` of each, in part order.
 
     Parameters
@@ -291,6 +294,9 @@ def part_clouds(parts, names, seed=0):
         The category's part names, in label order.
     seed : int
         Part ``i`` is sampled with seed ``[seed, i]``.
+    draw : int >= 0, default 0
+        Another independent sampling of the same parts: seed ``[seed, i, draw]`` for
+        ``draw > 0`` (:func:`assemble`'s ``align_samples`` averages the placements of several).
 
     Returns
     -------
@@ -306,7 +312,8 @@ def part_clouds(parts, names, seed=0):
     sorted_ = np.zeros(P, bool)
     for i, name in enumerate(names):
         if name in parts:
-            points[i], normals[i], dist = part_points(parts[name], N_POINTS, seed=[seed, i])
+            draw_seed = [seed, i] if draw == 0 else [seed, i, draw]
+            points[i], normals[i], dist = part_points(parts[name], N_POINTS, seed=draw_seed)
             present[i], sorted_[i] = True, np.isfinite(dist[0])
     return points, normals, present, sorted_
 
@@ -394,8 +401,37 @@ def _joint(net, points, normals, present, resolution, device, warnings, what):
     return mesh
 
 
+def _placement(alignment, meshes, names, first, present, seed, samples, mirror, device):
+    """Mesh transforms (scale (P,), translation (P, 3), float64) of the alignment network, averaged.
+
+    ``first`` is sampling 0 (the points the joint network reads); samplings 1 .. samples - 1
+    are drawn here. For each, ``placed = (p - centroid) / diag * s + t = p * scale + translation``;
+    the scales are averaged in the log, the translations plainly.
+    """
+    import torch
+
+    from .nn.alignment import normalize_parts
+    present_t = torch.from_numpy(present)
+    log_scales, translations = [], []
+    for draw in range(samples):
+        points, normals = first if draw == 0 else part_clouds(meshes, names, seed, draw=draw)[:2]
+        x, centroid, diag = normalize_parts(torch.from_numpy(points), present_t)
+        with torch.no_grad():
+            t_pred, s_pred = alignment.place(x[None].to(device), torch.from_numpy(normals)[None].to(device),
+                                             present_t[None].to(device), mirror=mirror)
+        s_pred = s_pred[0].cpu().double().numpy()
+        t_pred = t_pred[0].cpu().double().numpy()
+        scale = np.where(present, s_pred / diag.double().numpy(), 1.0)
+        translation = np.where(present[:, None], t_pred - centroid.double().numpy() * scale[:, None], 0.0)
+        if samples == 1:
+            return scale, translation
+        log_scales.append(np.log(scale))
+        translations.append(translation)
+    return np.exp(np.mean(log_scales, axis=0)), np.mean(translations, axis=0)
+
+
 def assemble(parts, category, *, model=None, align: bool = True, align_mirror: bool = True,
-             tto_rounds: int = LITE_TTO.rounds, resolution: int = 128, seed: int = 0, device="cpu",
+             align_samples: int = ALIGN_SAMPLES, tto_rounds: int = LITE_TTO.rounds, resolution: int = 128, seed: int = 0, device="cpu",
              progress: bool = False, tto_options=None) -> Assembly:
     """Assemble eroded parts into one mesh: place, synthesise the joint, optimise, extract, stitch.
 
@@ -418,6 +454,13 @@ def assemble(parts, category, *, model=None, align: bool = True, align_mirror: b
         their mirror image across the category's plane of symmetry
         (:meth:`coalesce_lite.nn.alignment.AlignmentNet.place`; beyond the paper, one more
         forward pass). False: the network's answer for the parts alone, as in the paper.
+    align_samples : int >= 1, default 1 (:data:`coalesce_lite.settings.ALIGN_SAMPLES`)
+        Independent point samplings of every part (:func:`part_clouds` with ``draw`` 0, 1, ...)
+        that the alignment network places; their mesh transforms are averaged (mean
+        translation, geometric mean scale). The network's answer moves with the sampling of
+        the points, and the mean of a few answers is a little closer to the truth, at about
+        0.1 s per part and extra sampling (``benchmarks/alignment_samples.py``). The joint
+        network always reads the first sampling.
     tto_rounds : int >= 0, default 10 (``LITE_TTO.rounds``; the paper: 25)
         Rounds of test-time optimisation; 0 skips it (a warning says so).
     resolution : int, default 128
@@ -466,6 +509,7 @@ def assemble(parts, category, *, model=None, align: bool = True, align_mirror: b
         tto_rounds = check_positive_int(tto_rounds, "tto_rounds", minimum=0)
         if not isinstance(align_mirror, (bool, np.bool_)):
             raise ValueError(f"align_mirror must be True or False, got {align_mirror!r}")
+        align_samples = check_positive_int(align_samples, "align_samples")
         tto_kwargs = tto_settings(tto_options)
         resolution = check_positive_int(resolution, "resolution", minimum=2)
         seed = check_seed(seed)
@@ -490,18 +534,8 @@ def assemble(parts, category, *, model=None, align: bool = True, align_mirror: b
         scale = np.ones(P)
         translation = np.zeros((P, 3))
         if align:
-            from .nn.alignment import normalize_parts
-            x, centroid, diag = normalize_parts(torch.from_numpy(points), torch.from_numpy(present))
-            nrm = torch.from_numpy(normals)
-            with torch.no_grad():
-                t_pred, s_pred = alignment.place(x[None].to(device), nrm[None].to(device),
-                                                 torch.from_numpy(present)[None].to(device),
-                                                 mirror=align_mirror)
-            s_pred = s_pred[0].cpu().double().numpy()
-            t_pred = t_pred[0].cpu().double().numpy()
-            # placed = (p - centroid) / diag * s + t = p * scale + translation
-            scale = np.where(present, s_pred / diag.double().numpy(), 1.0)
-            translation = np.where(present[:, None], t_pred - centroid.double().numpy() * scale[:, None], 0.0)
+            scale, translation = _placement(alignment, meshes, names, (points, normals), present, seed,
+                                            align_samples, align_mirror, device)
             placed = (points.astype(np.float64) * scale[:, None, None] + translation[:, None, :])
             points = np.where(present[:, None, None], placed, 0.0).astype(np.float32)
         else:

@@ -19,7 +19,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .settings import LITE_TTO
+from .settings import ALIGN_SAMPLES, LITE_TTO
 
 __all__ = ["main"]
 
@@ -199,6 +199,9 @@ def _parser() -> argparse.ArgumentParser:
     asm.add_argument("--no-mirror", action="store_true",
                      help="place the parts with the alignment network's single answer (the paper's) "
                           "instead of the mean of its answers for the parts and their mirror image")
+    asm.add_argument("--align-samples", type=int, default=ALIGN_SAMPLES, metavar="N",
+                     help="point samplings of every part whose placements are averaged "
+                          "(default: %(default)s, as in the paper)")
     asm.add_argument("--tto-rounds", type=int, default=LITE_TTO.rounds, help="test-time optimisation rounds "
                                                                "(default: %(default)s; 0 skips it)")
     asm.add_argument("--resolution", type=int, default=128, help="joint grid (default: %(default)s)")
@@ -291,7 +294,7 @@ def _assemble(args) -> int:
     if not parts:
         raise ValueError(f"{args.from_file!r} has no part left after erosion")
     result = assemble(parts, args.category, align=not args.no_align, align_mirror=not args.no_mirror,
-                      tto_rounds=args.tto_rounds,
+                      align_samples=args.align_samples, tto_rounds=args.tto_rounds,
                       resolution=args.resolution, seed=args.seed, device=args.device, progress=True)
     picture = None
     if args.png is not None:
@@ -321,6 +324,9 @@ def _evaluate_protocol(args) -> int:
                          "leave out the kind and --data")
     if args.category is None:
         raise ValueError("--protocol needs --category chair|mug")
+    if args.drop is not None or args.mirror:
+        raise ValueError("--drop and --mirror apply to evaluate alignment --data DIR; --protocol "
+                         "places parts as assemble does (the mirrored second opinion included)")
     if args.count < 1:
         raise ValueError(f"--count must be at least 1, got {args.count}")
     methods = None

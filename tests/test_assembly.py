@@ -121,6 +121,23 @@ def test_far_part_is_normalised(mug4):
     assert near.tto is None and near.stages["optimized_joint"] is near.stages["raw_joint"]
 
 
+def test_placements_of_several_samplings_are_averaged(mug4):
+    from coalesce_lite.assembly import _placement, part_clouds
+    net = load_pretrained("alignment", "mug")[0]
+    names = ["body", "handle"]
+    first = part_clouds(mug4, names, 0)
+    second = part_clouds(mug4, names, 0, draw=1)
+    assert not np.array_equal(first[0], second[0])           # another sampling of the same parts
+    assert np.array_equal(part_clouds(mug4, names, 0, draw=0)[0], first[0])
+    one = [_placement(net, mug4, names, c[:2], c[2], 0, 1, True, "cpu") for c in (first, second)]
+    scale, translation = _placement(net, mug4, names, first[:2], first[2], 0, 2, True, "cpu")
+    assert np.allclose(scale, np.sqrt(one[0][0] * one[1][0]), rtol=1e-12)
+    assert np.allclose(translation, (one[0][1] + one[1][1]) / 2, atol=1e-12)
+    assert not np.allclose(one[0][0], one[1][0], rtol=1e-6)   # the network's answer moves with the sampling
+    with pytest.raises(ValueError, match="align_samples"):
+        assemble(mug4, "mug", align_samples=0)
+
+
 def test_chair_from_three_chairs():
     seats, backs, legs = _eroded("chair", 4), _eroded("chair", 9), _eroded("chair", 14)
     parts = {"seat": seats["seat"], "back": backs["back"], "leg": legs["leg"]}   # no arms

@@ -68,6 +68,10 @@ def test_bad_outputs_exit_2_before_any_work(tmp_path, part_files, capsys):
         assert rc == 2 and ("unknown output format" in err or "output format follows" in err
                             or "--png must name a .png" in err), err
     assert list(tmp_path.iterdir()) == []
+    rc = main(["assemble", f"body={part_files['body']}", "--category", "mug", "-o", str(tmp_path / "o.ply"),
+               "--align-samples", "0"] + FAST)
+    assert rc == 2 and "align_samples" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_failed_assembly_writes_nothing(tmp_path, part_files, capsys):

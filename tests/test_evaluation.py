@@ -257,6 +257,9 @@ def test_cli_evaluate_protocol_argument_errors(tmp_path, capsys):
     for args, message in ((["evaluate", "--protocol", "gt"], "needs --category"),
                           (["evaluate", "joints", "--protocol", "gt", "--category", "mug"], "leave out the kind"),
                           (["evaluate", "--category", "mug"], "needs a kind"),
+                          (["evaluate", "--category", "mug", "--protocol", "gt", "--mirror"], "apply to evaluate alignment"),
+                          (["evaluate", "--category", "mug", "--protocol", "gt", "--drop", "back=1"],
+                           "apply to evaluate alignment"),
                           (["evaluate", "--category", "mug", "--protocol", "gt", "--count", "0",
                             "--results", str(tmp_path / "r")], "count")):
         assert main(args) == 2

@@ -1,0 +1,76 @@
+"""How close the alignment network places parts, with one or more point samplings and the mirror.
+
+For held-out generated shapes (seeds 4, 9, ..., of every design family the shipped network was
+trained on), the parts are eroded as ``assemble`` gets them and left at their true placement,
+so the true transform of every part is the identity. ``assemble``'s alignment step
+(``coalesce_lite.assembly._placement``) places them from ``k`` independent samplings
+(``part_clouds(..., draw=0 .. k-1)``), with and without the mirrored second opinion, and the
+errors are those of ``coalesce-lite evaluate alignment``: the distance from a part's placed
+centroid (of its first sampling) to its true one, and |scale - 1|, means over the parts.
+
+    python benchmarks/alignment_samples.py --category chair --count 10 --samples 4
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+
+import data_gen
+from coalesce_lite.assembly import _placement, part_clouds
+from coalesce_lite.erosion import drop_fragments, erode
+from coalesce_lite.evaluation import held_out_seeds
+from coalesce_lite.pretrained import load_pretrained
+
+HELD_OUT = {"chair": "stool", "mug": "slanted_handle"}
+
+
+def errors(net, category, family, seed, samples, mirror):
+    shape = data_gen.generate(category, seed, family=family)
+    parts = {name: drop_fragments(mesh)[0] for name, mesh in erode(shape.mesh, shape.face_labels,
+                                                                   shape.part_names).items()}
+    names = list(data_gen.PART_NAMES[category])
+    points, normals, present, _ = part_clouds(parts, names, 0)
+    centroid = points.astype(np.float64).mean(axis=1)                 # (P, 3), the truth
+    out = []
+    for k in range(1, samples + 1):
+        scale, translation = _placement(net, parts, names, (points, normals), present, 0, k, mirror, "cpu")
+        placed = centroid * scale[:, None] + translation
+        out.append((np.linalg.norm(placed - centroid, axis=1)[present].mean(),
+                    np.abs(scale - 1.0)[present].mean()))
+    return np.array(out)                                              # (samples, 2)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--category", default="chair", choices=["chair", "mug"])
+    parser.add_argument("--count", type=int, default=10, help="held-out shapes per family")
+    parser.add_argument("--samples", type=int, default=4, help="the most samplings averaged")
+    parser.add_argument("--families", default=None, help="comma-separated (default: the trained ones)")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    net = load_pretrained("alignment", args.category)[0]
+    families = (args.families.split(",") if args.families else
+                [f for f in data_gen.FAMILIES[args.category] if f != HELD_OUT[args.category]])
+    start = time.perf_counter()
+    table = {m: [] for m in (False, True)}
+    for family in families:
+        for seed in held_out_seeds(args.count):
+            for mirror in (False, True):
+                table[mirror].append(errors(net, args.category, family, seed, args.samples, mirror))
+    shapes = len(families) * args.count
+    print(f"{args.category}, {shapes} held-out shapes ({', '.join(families)}; seeds "
+          f"{held_out_seeds(args.count)[0]}..{held_out_seeds(args.count)[-1]}), "
+          f"{time.perf_counter() - start:.0f} s\n")
+    print("| samplings | translation, single | scale, single | translation, mirrored | scale, mirrored |")
+    print("|---:|---:|---:|---:|---:|")
+    single, mirrored = (np.mean(table[m], axis=0) for m in (False, True))
+    for k in range(args.samples):
+        print(f"| {k + 1} | {single[k, 0]:.4f} | {100 * single[k, 1]:.2f} % | {mirrored[k, 0]:.4f} | "
+              f"{100 * mirrored[k, 1]:.2f} % |")
+
+
+if __name__ == "__main__":
+    main()
