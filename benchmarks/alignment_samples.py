@@ -8,7 +8,12 @@ so the true transform of every part is the identity. ``assemble``'s alignment st
 errors are those of ``coalesce-lite evaluate alignment``: the distance from a part's placed
 centroid (of its first sampling) to its true one, and |scale - 1|, means over the parts.
 
+``--sampling training`` draws the part points as the training data does instead
+(``erode_points``: dense samples of the whole shape, those near the segmentation boundary
+removed, seed ``shape seed + 1000 k`` for sampling ``k``), to compare the two.
+
     python benchmarks/alignment_samples.py --category chair --count 10 --samples 4
+    python benchmarks/alignment_samples.py --category mug --count 10 --samples 4 --sampling training
 """
 from __future__ import annotations
 
@@ -20,14 +25,21 @@ import torch
 
 import data_gen
 from coalesce_lite.assembly import _placement, part_clouds
-from coalesce_lite.erosion import drop_fragments, erode
+from coalesce_lite.erosion import drop_fragments, erode, erode_points
+from coalesce_lite.nn.alignment import normalize_parts
 from coalesce_lite.evaluation import held_out_seeds
 from coalesce_lite.pretrained import load_pretrained
 
 HELD_OUT = {"chair": "stool", "mug": "slanted_handle"}
 
 
+def _errors(scale, translation, centroid, present):
+    placed = centroid * scale[:, None] + translation
+    return np.linalg.norm(placed - centroid, axis=1)[present].mean(), np.abs(scale - 1.0)[present].mean()
+
+
 def errors(net, category, family, seed, samples, mirror):
+    """(samples, 2): the errors with 1 .. samples samplings as ``assemble`` draws them."""
     shape = data_gen.generate(category, seed, family=family)
     parts = {name: drop_fragments(mesh)[0] for name, mesh in erode(shape.mesh, shape.face_labels,
                                                                    shape.part_names).items()}
@@ -37,10 +49,29 @@ def errors(net, category, family, seed, samples, mirror):
     out = []
     for k in range(1, samples + 1):
         scale, translation = _placement(net, parts, names, (points, normals), present, 0, k, mirror, "cpu")
-        placed = centroid * scale[:, None] + translation
-        out.append((np.linalg.norm(placed - centroid, axis=1)[present].mean(),
-                    np.abs(scale - 1.0)[present].mean()))
-    return np.array(out)                                              # (samples, 2)
+        out.append(_errors(scale, translation, centroid, present))
+    return np.array(out)
+
+
+def training_errors(net, category, family, seed, samples, mirror):
+    """(samples, 2): the same with the part points drawn as the training data draws them."""
+    shape = data_gen.generate(category, seed, family=family)
+    log_scales, translations, out = [], [], []
+    for k in range(samples):
+        pp = erode_points(shape.mesh, shape.face_labels, shape.part_names, seed=shape.seed + 1000 * k)
+        present = pp.present
+        x, centre, diag = normalize_parts(pp.points, present)
+        with torch.no_grad():
+            t, s = net.place(x[None], torch.from_numpy(pp.normals)[None], torch.from_numpy(present)[None],
+                             mirror=mirror)
+        scale = np.where(present, s[0].double().numpy() / diag.double().numpy(), 1.0)
+        log_scales.append(np.log(scale))
+        translations.append(np.where(present[:, None], t[0].double().numpy()
+                                     - centre.double().numpy() * scale[:, None], 0.0))
+        if k == 0:
+            centroid = centre.double().numpy()
+        out.append(_errors(np.exp(np.mean(log_scales, axis=0)), np.mean(translations, axis=0), centroid, present))
+    return np.array(out)
 
 
 def main(argv=None):
@@ -49,6 +80,8 @@ def main(argv=None):
     parser.add_argument("--count", type=int, default=10, help="held-out shapes per family")
     parser.add_argument("--samples", type=int, default=4, help="the most samplings averaged")
     parser.add_argument("--families", default=None, help="comma-separated (default: the trained ones)")
+    parser.add_argument("--sampling", default="assemble", choices=["assemble", "training"],
+                        help="draw the part points as assemble does (default) or as the training data does")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     net = load_pretrained("alignment", args.category)[0]
@@ -59,10 +92,11 @@ def main(argv=None):
     for family in families:
         for seed in held_out_seeds(args.count):
             for mirror in (False, True):
-                table[mirror].append(errors(net, args.category, family, seed, args.samples, mirror))
+                fn = errors if args.sampling == "assemble" else training_errors
+                table[mirror].append(fn(net, args.category, family, seed, args.samples, mirror))
     shapes = len(families) * args.count
     print(f"{args.category}, {shapes} held-out shapes ({', '.join(families)}; seeds "
-          f"{held_out_seeds(args.count)[0]}..{held_out_seeds(args.count)[-1]}), "
+          f"{held_out_seeds(args.count)[0]}..{held_out_seeds(args.count)[-1]}), sampling as {args.sampling}, "
           f"{time.perf_counter() - start:.0f} s\n")
     print("| samplings | translation, single | scale, single | translation, mirrored | scale, mirrored |")
     print("|---:|---:|---:|---:|---:|")
