@@ -3,7 +3,7 @@
 For held-out generated shapes (seeds 4, 9, ..., of every design family the shipped network was
 trained on), the parts are eroded as ``assemble`` gets them and left at their true placement,
 so the true transform of every part is the identity. ``assemble``'s alignment step
-(``coalesce_lite.assembly._placement``) places them from ``k`` independent samplings
+(``coalesce_lite.assembly._placement``, ``_mesh_transforms``) places them from ``k`` independent samplings
 (``part_clouds(..., draw=0 .. k-1)``), with and without the mirrored second opinion, and the
 errors are those of ``coalesce-lite evaluate alignment``: the distance from a part's placed
 centroid (of its first sampling) to its true one, and |scale - 1|, means over the parts.
@@ -24,9 +24,8 @@ import numpy as np
 import torch
 
 import data_gen
-from coalesce_lite.assembly import _placement, part_clouds
+from coalesce_lite.assembly import _mesh_transforms, _placement, part_clouds
 from coalesce_lite.erosion import drop_fragments, erode, erode_points
-from coalesce_lite.nn.alignment import normalize_parts
 from coalesce_lite.evaluation import held_out_seeds
 from coalesce_lite.pretrained import load_pretrained
 
@@ -56,22 +55,13 @@ def errors(net, category, family, seed, samples, mirror):
 def training_errors(net, category, family, seed, samples, mirror):
     """(samples, 2): the same with the part points drawn as the training data draws them."""
     shape = data_gen.generate(category, seed, family=family)
-    log_scales, translations, out = [], [], []
-    for k in range(samples):
-        pp = erode_points(shape.mesh, shape.face_labels, shape.part_names, seed=shape.seed + 1000 * k)
-        present = pp.present
-        x, centre, diag = normalize_parts(pp.points, present)
-        with torch.no_grad():
-            t, s = net.place(x[None], torch.from_numpy(pp.normals)[None], torch.from_numpy(present)[None],
-                             mirror=mirror)
-        scale = np.where(present, s[0].double().numpy() / diag.double().numpy(), 1.0)
-        log_scales.append(np.log(scale))
-        translations.append(np.where(present[:, None], t[0].double().numpy()
-                                     - centre.double().numpy() * scale[:, None], 0.0))
-        if k == 0:
-            centroid = centre.double().numpy()
-        out.append(_errors(np.exp(np.mean(log_scales, axis=0)), np.mean(translations, axis=0), centroid, present))
-    return np.array(out)
+    clouds = [erode_points(shape.mesh, shape.face_labels, shape.part_names, seed=shape.seed + 1000 * k)
+              for k in range(samples)]
+    present = clouds[0].present
+    centroid = clouds[0].points.astype(np.float64).mean(axis=1)
+    pairs = [(pp.points, pp.normals) for pp in clouds]
+    return np.array([_errors(*_mesh_transforms(net, pairs[:k], present, mirror, "cpu"), centroid, present)
+                     for k in range(1, samples + 1)])
 
 
 def main(argv=None):

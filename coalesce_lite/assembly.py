@@ -67,6 +67,7 @@ Conventions
 """
 from __future__ import annotations
 
+import itertools
 import os
 import time
 from collections.abc import Mapping
@@ -401,33 +402,37 @@ def _joint(net, points, normals, present, resolution, device, warnings, what):
     return mesh
 
 
-def _placement(alignment, meshes, names, first, present, seed, samples, mirror, device):
-    """Mesh transforms (scale (P,), translation (P, 3), float64) of the alignment network, averaged.
+def _mesh_transforms(alignment, clouds, present, mirror, device):
+    """The alignment network's mesh transforms (scale (P,), translation (P, 3), float64), averaged.
 
-    ``first`` is sampling 0 (the points the joint network reads); samplings 1 .. samples - 1
-    are drawn here. For each, ``placed = (p - centroid) / diag * s + t = p * scale + translation``;
-    the scales are averaged in the log, the translations plainly.
+    ``clouds`` yields ``(points, normals)``, (P, N, 3) each: samplings of the same parts in
+    their given placement. For each, ``placed = (p - centroid) / diag * s + t = p * scale +
+    translation``; over several, the scales are averaged in the log, the translations plainly.
     """
     import torch
 
     from .nn.alignment import normalize_parts
     present_t = torch.from_numpy(present)
-    log_scales, translations = [], []
-    for draw in range(samples):
-        points, normals = first if draw == 0 else part_clouds(meshes, names, seed, draw=draw)[:2]
+    scales, translations = [], []
+    for points, normals in clouds:
         x, centroid, diag = normalize_parts(torch.from_numpy(points), present_t)
         with torch.no_grad():
             t_pred, s_pred = alignment.place(x[None].to(device), torch.from_numpy(normals)[None].to(device),
                                              present_t[None].to(device), mirror=mirror)
-        s_pred = s_pred[0].cpu().double().numpy()
-        t_pred = t_pred[0].cpu().double().numpy()
-        scale = np.where(present, s_pred / diag.double().numpy(), 1.0)
-        translation = np.where(present[:, None], t_pred - centroid.double().numpy() * scale[:, None], 0.0)
-        if samples == 1:
-            return scale, translation
-        log_scales.append(np.log(scale))
-        translations.append(translation)
-    return np.exp(np.mean(log_scales, axis=0)), np.mean(translations, axis=0)
+        scale = np.where(present, s_pred[0].cpu().double().numpy() / diag.double().numpy(), 1.0)
+        translations.append(np.where(present[:, None], t_pred[0].cpu().double().numpy()
+                                     - centroid.double().numpy() * scale[:, None], 0.0))
+        scales.append(scale)
+    if len(translations) == 1:                   # one sampling: its transform as it is, bit for bit
+        return scales[0], translations[0]
+    return np.exp(np.mean(np.log(scales), axis=0)), np.mean(translations, axis=0)
+
+
+def _placement(alignment, meshes, names, first, present, seed, samples, mirror, device):
+    """:func:`_mesh_transforms` of ``first`` (sampling 0, what the joint network reads) and of
+    samplings 1 .. ``samples`` - 1 of ``meshes``, drawn here (:func:`part_clouds`, ``draw``)."""
+    drawn = (part_clouds(meshes, names, seed, draw=draw)[:2] for draw in range(1, samples))
+    return _mesh_transforms(alignment, itertools.chain([first], drawn), present, mirror, device)
 
 
 def assemble(parts, category, *, model=None, align: bool = True, align_mirror: bool = True,

@@ -228,7 +228,10 @@ class AlignmentNet(nn.Module):
         translation : (B, P, 3) float tensor (0 for missing parts)
         scale : (B, P) float tensor, > 0 (1 for missing parts)
         """
-        points, normals, present = self._check(points, normals, present)
+        return self._predict(*self._check(points, normals, present))
+
+    def _predict(self, points, normals, present):
+        """:meth:`forward` on inputs that :meth:`_check` has checked."""
         x = self._features(points, normals, present)
         h = None
         for layer in self.head:
@@ -274,7 +277,7 @@ class AlignmentNet(nn.Module):
         if not isinstance(mirror, (bool, np.bool_)):
             raise ValueError(f"mirror must be True or False, got {mirror!r}")
         points, normals, present = self._check(points, normals, present)
-        translation, scale = self(points, normals, present)
+        translation, scale = self._predict(points, normals, present)
         if not mirror:
             return translation, scale
         if self.category not in MIRROR_AXIS:
@@ -282,5 +285,5 @@ class AlignmentNet(nn.Module):
                              f"({sorted(MIRROR_AXIS)}); this network is for {self.category!r}")
         flip = points.new_ones(3)
         flip[MIRROR_AXIS[self.category]] = -1.0
-        t_m, s_m = self(points * flip, normals * flip, present)
+        t_m, s_m = self._predict(points * flip, normals * flip, present)
         return (translation + t_m * flip) / 2, torch.sqrt(scale * s_m)
