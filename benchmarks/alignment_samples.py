@@ -8,9 +8,14 @@ so the true transform of every part is the identity. ``assemble``'s alignment st
 errors are those of ``coalesce-lite evaluate alignment``: the distance from a part's placed
 centroid (of its first sampling) to its true one, and |scale - 1|, means over the parts.
 
-``--sampling training`` draws the part points as the training data does instead
-(``erode_points``: dense samples of the whole shape, those near the segmentation boundary
-removed, seed ``shape seed + 1000 k`` for sampling ``k``), to compare the two.
+``assemble`` samples every part at the density of the training data (``part_clouds(...,
+kept=KEPT_AREA[category])``: a small part's points repeat some of its samples), with the areas of
+the parts as the network first places them; here the parts are at their true placement, so the
+areas as given are those.
+``--sampling distinct`` draws 2048 distinct samples of every part instead (``kept=None``), and
+``--sampling training`` draws the part points as the training data does (``erode_points``: dense
+samples of the whole shape, those near the segmentation boundary removed, seed ``shape seed +
+1000 k`` for sampling ``k``), to compare the three.
 
     python benchmarks/alignment_samples.py --category chair --count 10 --samples 4
     python benchmarks/alignment_samples.py --category mug --count 10 --samples 4 --sampling training
@@ -28,6 +33,7 @@ from coalesce_lite.assembly import _mesh_transforms, _placement, part_clouds
 from coalesce_lite.erosion import drop_fragments, erode, erode_points
 from coalesce_lite.evaluation import held_out_seeds
 from coalesce_lite.pretrained import load_pretrained
+from coalesce_lite.settings import KEPT_AREA
 
 HELD_OUT = {"chair": "stool", "mug": "slanted_handle"}
 
@@ -37,22 +43,23 @@ def _errors(scale, translation, centroid, present):
     return np.linalg.norm(placed - centroid, axis=1)[present].mean(), np.abs(scale - 1.0)[present].mean()
 
 
-def errors(net, category, family, seed, samples, mirror):
-    """(samples, 2): the errors with 1 .. samples samplings as ``assemble`` draws them."""
+def errors(net, category, family, seed, samples, mirror, kept):
+    """(samples, 2): the errors with 1 .. samples samplings as ``assemble`` draws them
+    (``kept=None``: distinct samples)."""
     shape = data_gen.generate(category, seed, family=family)
     parts = {name: drop_fragments(mesh)[0] for name, mesh in erode(shape.mesh, shape.face_labels,
                                                                    shape.part_names).items()}
     names = list(data_gen.PART_NAMES[category])
-    points, normals, present, _ = part_clouds(parts, names, 0)
+    points, normals, present, _ = part_clouds(parts, names, 0, kept=kept)
     centroid = points.astype(np.float64).mean(axis=1)                 # (P, 3), the truth
     out = []
     for k in range(1, samples + 1):
-        scale, translation = _placement(net, parts, names, (points, normals), present, 0, k, mirror, "cpu")
+        scale, translation = _placement(net, parts, names, (points, normals), present, 0, k, mirror, "cpu", kept)
         out.append(_errors(scale, translation, centroid, present))
     return np.array(out)
 
 
-def training_errors(net, category, family, seed, samples, mirror):
+def training_errors(net, category, family, seed, samples, mirror, kept=None):
     """(samples, 2): the same with the part points drawn as the training data draws them."""
     shape = data_gen.generate(category, seed, family=family)
     clouds = [erode_points(shape.mesh, shape.face_labels, shape.part_names, seed=shape.seed + 1000 * k)
@@ -70,8 +77,8 @@ def main(argv=None):
     parser.add_argument("--count", type=int, default=10, help="held-out shapes per family")
     parser.add_argument("--samples", type=int, default=4, help="the most samplings averaged")
     parser.add_argument("--families", default=None, help="comma-separated (default: the trained ones)")
-    parser.add_argument("--sampling", default="assemble", choices=["assemble", "training"],
-                        help="draw the part points as assemble does (default) or as the training data does")
+    parser.add_argument("--sampling", default="assemble", choices=["assemble", "distinct", "training"],
+                        help="draw the part points as assemble does (default), distinct, or as the training data does")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     net = load_pretrained("alignment", args.category)[0]
@@ -82,8 +89,9 @@ def main(argv=None):
     for family in families:
         for seed in held_out_seeds(args.count):
             for mirror in (False, True):
-                fn = errors if args.sampling == "assemble" else training_errors
-                table[mirror].append(fn(net, args.category, family, seed, args.samples, mirror))
+                fn = training_errors if args.sampling == "training" else errors
+                kept = KEPT_AREA[args.category] if args.sampling == "assemble" else None
+                table[mirror].append(fn(net, args.category, family, seed, args.samples, mirror, kept))
     shapes = len(families) * args.count
     print(f"{args.category}, {shapes} held-out shapes ({', '.join(families)}; seeds "
           f"{held_out_seeds(args.count)[0]}..{held_out_seeds(args.count)[-1]}), sampling as {args.sampling}, "

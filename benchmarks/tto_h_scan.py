@@ -26,6 +26,7 @@ import data_gen
 from coalesce_lite.assembly import part_clouds
 from coalesce_lite.erosion import erode
 from coalesce_lite.pretrained import load_pretrained
+from coalesce_lite.settings import KEPT_AREA
 from coalesce_lite.tto import tto_objective
 
 OFFSETS = np.linspace(-0.04, 0.04, 17)
@@ -38,7 +39,7 @@ def scan(net, category, part, seed):
     k = names.index(part)
     shape = data_gen.generate(category, seed)
     parts = {n: m for n, m in erode(shape.mesh, shape.face_labels, shape.part_names).items() if m is not None}
-    points, normals, present, _ = part_clouds(parts, names, 0)
+    points, normals, present, _ = part_clouds(parts, names, 0, kept=KEPT_AREA[category])
     h = np.zeros((3, len(OFFSETS)))
     for axis in range(3):
         for j, offset in enumerate(OFFSETS):

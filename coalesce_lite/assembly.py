@@ -7,13 +7,20 @@
    distance to the part's open boundary, so that the first 512 are the ones
    nearest the joint, as :func:`coalesce_lite.erosion.erode_points` sorts
    them for the networks (there the distance is to the segmentation
-   boundary, which lies ``tau`` beyond the cut: the same order);
+   boundary, which lies ``tau`` beyond the cut: the same order), each part at
+   the density of the training data (:func:`part_clouds` with
+   ``kept=settings.KEPT_AREA[category]``: a small part, such as a mug's handle,
+   repeats some of its samples, as it does there);
 3. **align** (``align=True``): normalise every part on its own
    (:func:`coalesce_lite.nn.alignment.normalize_parts`) and place it with the
    alignment network; the predicted scale and translation are applied to the
    part mesh too. By default (``align_mirror=True``, beyond the paper) the
    network's answer is averaged with its answer for the parts' mirror image,
    reflected back (:meth:`coalesce_lite.nn.alignment.AlignmentNet.place`).
+   Parts of different objects may come at any size, so the network first
+   places 2048 distinct samples of each part, and the parts are then sampled
+   again at the training density of their areas at that placement and placed
+   from those.
    With ``align=False`` the parts keep the placement they were given (the
    paper's ground-truth-aligned protocol);
 4. **raw joint**: the joint network's joint for the placed parts
@@ -80,8 +87,8 @@ import trimesh
 from ._checks import check_device, check_positive_int, check_seed
 from .metrics import loop_distances, loop_gaps, piece_labels
 from .nn import check_network
-from .settings import ALIGN_SAMPLES, LITE_TTO, N_LOCAL, N_POINTS
-from .erosion import boundary_loops, drop_fragments
+from .settings import ALIGN_SAMPLES, KEPT_AREA, LITE_TTO, N_LOCAL, N_POINTS, N_SURFACE
+from .erosion import MIN_POINTS, boundary_loops, drop_fragments
 from .surface import boundary_distance
 
 __all__ = ["Assembly", "assemble", "tto_settings", "ASSEMBLY_STAGES", "STAGES", "part_points", "part_clouds",
@@ -245,7 +252,7 @@ def _threads():
 
 # ----------------------------------------------------------------------------- points
 
-def part_points(mesh, n: int = N_POINTS, seed=0):
+def part_points(mesh, n: int = N_POINTS, seed=0, distinct=None):
     """Surface samples of one eroded part, sorted by distance to its open boundary.
 
     Parameters
@@ -253,7 +260,12 @@ def part_points(mesh, n: int = N_POINTS, seed=0):
     mesh : trimesh.Trimesh
         An eroded part (open along its cut, :func:`coalesce_lite.erosion.erode`).
     n : int, default 2048
-    seed : int or sequence of int, passed to ``trimesh.sample.sample_surface``
+    seed : int or sequence of int, seeds the sampling (``numpy.random.default_rng(seed)``)
+    distinct : int, optional
+        Draw the ``n`` points from this many distinct surface samples, with replacement, when it
+        is below ``n``: the way :func:`~coalesce_lite.erosion.erode_points` draws a small part's
+        points from the few dense samples of the whole shape that fall on it. ``None`` (default)
+        or ``>= n``: ``n`` distinct samples.
 
     Returns
     -------
@@ -269,8 +281,17 @@ def part_points(mesh, n: int = N_POINTS, seed=0):
     >>> p, nrm, d = part_points(open_box, 256)
     >>> p.shape, bool(np.all(np.diff(d) >= 0))
     ((256, 3), True)
+    >>> p, _, _ = part_points(open_box, 256, distinct=64)        # 256 points, 64 of them distinct
+    >>> len(np.unique(p, axis=0)) <= 64
+    True
     """
-    points, face_index = trimesh.sample.sample_surface(mesh, n, seed=np.random.default_rng(seed))
+    n = check_positive_int(n, "n")
+    m = n if distinct is None else min(check_positive_int(distinct, "distinct"), n)
+    rng = np.random.default_rng(seed)
+    points, face_index = trimesh.sample.sample_surface(mesh, m, seed=rng)
+    if m < n:
+        pick = rng.choice(m, size=n, replace=True)
+        points, face_index = points[pick], face_index[pick]
     normals = np.asarray(mesh.face_normals)[face_index]
     verts = np.asarray(mesh.vertices, dtype=np.float64)
     loops = boundary_loops(mesh)
@@ -284,7 +305,7 @@ def part_points(mesh, n: int = N_POINTS, seed=0):
     return points.astype(np.float32), normals.astype(np.float32), distance
 
 
-def part_clouds(parts, names, seed=0, draw: int = 0):
+def part_clouds(parts, names, seed=0, draw: int = 0, kept=None, scale=None):
     """The network inputs of placed part meshes: :func:`part_points` of each, in part order.
 
     Parameters
@@ -298,6 +319,19 @@ def part_clouds(parts, names, seed=0, draw: int = 0):
     draw : int >= 0, default 0
         Another independent sampling of the same parts: seed ``[seed, i, draw]`` for
         ``draw > 0`` (:func:`assemble`'s ``align_samples`` averages the placements of several).
+    kept : float in (0, 1], optional
+        Sample each part at the density of the training data: the parts are taken to be this
+        share of a whole shape's surface, which ``N_SURFACE`` samples cover, so part ``i`` gets
+        ``N_SURFACE * kept * area_i / area(parts)`` distinct samples, at least ``MIN_POINTS``
+        (32, the fewest with which the training data keeps a part; :func:`part_points`'
+        ``distinct``). ``settings.KEPT_AREA[category]`` for eroded parts (what :func:`assemble`
+        passes), 1 for un-eroded ones. ``None`` (default): ``N_POINTS`` distinct samples of every
+        part.
+    scale : (P,) array_like of float > 0, optional
+        With ``kept``: the scale each part will have in the assembled shape, so that part ``i``'s
+        area counts ``scale[i] ** 2`` times (:func:`assemble` passes the alignment network's
+        first placement: parts of different objects may come at any size). Default: the parts'
+        areas as given.
 
     Returns
     -------
@@ -306,6 +340,17 @@ def part_clouds(parts, names, seed=0, draw: int = 0):
     sorted : (P,) bool
         Whether the part has an open boundary, so that its points are sorted toward a joint.
     """
+    distinct = {}
+    if kept is not None:
+        if isinstance(kept, bool) or not isinstance(kept, (int, float, np.floating)) or not 0 < kept <= 1:
+            raise ValueError(f"kept must be a share of the surface in (0, 1] (or None), got {kept!r}")
+        factor = np.ones(len(names)) if scale is None else np.asarray(scale, dtype=np.float64)
+        if factor.shape != (len(names),) or not np.all(np.isfinite(factor) & (factor > 0)):
+            raise ValueError(f"scale must hold {len(names)} positive numbers, one per part name, got {scale!r}")
+        areas = {name: float(parts[name].area) * factor[i] ** 2 for i, name in enumerate(names) if name in parts}
+        total = sum(areas.values())
+        distinct = {name: max(MIN_POINTS, int(round(N_SURFACE * kept * a / total)))
+                    for name, a in areas.items() if total > 0}
     P = len(names)
     points = np.zeros((P, N_POINTS, 3), np.float32)
     normals = np.zeros((P, N_POINTS, 3), np.float32)
@@ -314,7 +359,8 @@ def part_clouds(parts, names, seed=0, draw: int = 0):
     for i, name in enumerate(names):
         if name in parts:
             draw_seed = [seed, i] if draw == 0 else [seed, i, draw]
-            points[i], normals[i], dist = part_points(parts[name], N_POINTS, seed=draw_seed)
+            points[i], normals[i], dist = part_points(parts[name], N_POINTS, seed=draw_seed,
+                                                      distinct=distinct.get(name))
             present[i], sorted_[i] = True, np.isfinite(dist[0])
     return points, normals, present, sorted_
 
@@ -428,10 +474,12 @@ def _mesh_transforms(alignment, clouds, present, mirror, device):
     return np.exp(np.mean(np.log(scales), axis=0)), np.mean(translations, axis=0)
 
 
-def _placement(alignment, meshes, names, first, present, seed, samples, mirror, device):
+def _placement(alignment, meshes, names, first, present, seed, samples, mirror, device, kept=None, scale=None):
     """:func:`_mesh_transforms` of ``first`` (sampling 0, what the joint network reads) and of
-    samplings 1 .. ``samples`` - 1 of ``meshes``, drawn here (:func:`part_clouds`, ``draw``)."""
-    drawn = (part_clouds(meshes, names, seed, draw=draw)[:2] for draw in range(1, samples))
+    samplings 1 .. ``samples`` - 1 of ``meshes``, drawn here (:func:`part_clouds`, ``draw``,
+    ``kept`` and ``scale``)."""
+    drawn = (part_clouds(meshes, names, seed, draw=draw, kept=kept, scale=scale)[:2]
+             for draw in range(1, samples))
     return _mesh_transforms(alignment, itertools.chain([first], drawn), present, mirror, device)
 
 
@@ -459,11 +507,11 @@ def assemble(parts, category, *, model=None, align: bool = True, align_mirror: b
         their mirror image across the category's plane of symmetry
         (:meth:`coalesce_lite.nn.alignment.AlignmentNet.place`; beyond the paper, one more
         forward pass). False: the network's answer for the parts alone, as in the paper.
-    align_samples : int >= 1, default 1 (:data:`coalesce_lite.settings.ALIGN_SAMPLES`)
+    align_samples : int >= 1, default 1 (:data:`coalesce_lite.settings.ALIGN_SAMPLES`, as in the paper)
         Independent point samplings of every part (:func:`part_clouds` with ``draw`` 0, 1, ...)
         that the alignment network places; their mesh transforms are averaged (mean
         translation, geometric mean scale). The network's answer moves with the sampling of
-        the points, and the mean of a few answers is a little closer to the truth, at about
+        the points, and the mean of two is closer to the truth (mugs: 0.0075 -> 0.0058 off), at about
         0.1 s per part and extra sampling (``benchmarks/alignment_samples.py``). The joint
         network always reads the first sampling.
     tto_rounds : int >= 0, default 10 (``LITE_TTO.rounds``; the paper: 25)
@@ -529,7 +577,11 @@ def assemble(parts, category, *, model=None, align: bool = True, align_mirror: b
         lap("check")
 
         P = len(names)
-        points, normals, present, sorted_ = part_clouds(meshes, names, seed)
+        # at the training density of the parts as given; with alignment, distinct samples for the
+        # network's first look, and again at the density of the parts as it places them (parts of
+        # different objects may come at any size)
+        points, normals, present, sorted_ = part_clouds(meshes, names, seed,
+                                                        kept=None if align else KEPT_AREA[category])
         for i, name in enumerate(names):
             if present[i] and not sorted_[i]:
                 warnings.append(f"part {name!r} has no open boundary (is it eroded?): its points are "
@@ -539,8 +591,12 @@ def assemble(parts, category, *, model=None, align: bool = True, align_mirror: b
         scale = np.ones(P)
         translation = np.zeros((P, 3))
         if align:
+            first, _ = _placement(alignment, meshes, names, (points, normals), present, seed, 1,
+                                  align_mirror, device)
+            points, normals, present, sorted_ = part_clouds(meshes, names, seed, kept=KEPT_AREA[category],
+                                                            scale=first)
             scale, translation = _placement(alignment, meshes, names, (points, normals), present, seed,
-                                            align_samples, align_mirror, device)
+                                            align_samples, align_mirror, device, KEPT_AREA[category], first)
             placed = (points.astype(np.float64) * scale[:, None, None] + translation[:, None, :])
             points = np.where(present[:, None, None], placed, 0.0).astype(np.float32)
         else:

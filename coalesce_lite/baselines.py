@@ -32,6 +32,7 @@ import numpy as np
 import data_gen
 
 from ._checks import check_positive_int, check_seed
+from .settings import KEPT_AREA
 
 __all__ = ["VARIANTS", "whole_shape_samples", "baseline_extras", "build_baseline_dataset",
            "uneroded_joint", "latent_optimize", "whole_shape", "baseline_methods",
@@ -229,8 +230,9 @@ LATENT_LR = 1e-3
 N_LATENT_MATCH = 2048
 
 
-def _clouds(parts, category: str, seed: int):
-    """(P, N, 3) points and normals, (P,) present of placed part meshes (``assembly.part_clouds``)."""
+def _clouds(parts, category: str, seed: int, kept: float):
+    """(P, N, 3) points and normals, (P,) present of placed part meshes (``assembly.part_clouds``,
+    at the training density of parts that are ``kept`` of their shape's surface)."""
     from .assembly import part_clouds
 
     names = data_gen.PART_NAMES[category]
@@ -239,7 +241,7 @@ def _clouds(parts, category: str, seed: int):
         raise ValueError(f"unknown part name(s) {unknown} for a {category}: its parts are {list(names)}")
     if not parts:
         raise ValueError("no parts given")
-    return part_clouds(parts, names, seed)[:3]
+    return part_clouds(parts, names, seed, kept=kept)[:3]
 
 
 def _check_baseline_net(net, want_frame: str, what: str):
@@ -277,7 +279,7 @@ def uneroded_joint(net, originals, category: str, *, resolution: int = 128, seed
     from .extraction import extract_joint
 
     net = _check_baseline_net(net, "joint", "uneroded_joint")
-    points, normals, present = _clouds(originals, category, check_seed(seed))
+    points, normals, present = _clouds(originals, category, check_seed(seed), 1.0)   # un-eroded: the whole surface
     joint, _ = extract_joint(net, points, normals, present, resolution=resolution, allow_empty=True)
     meshes = list(originals.values()) + ([joint] if len(joint.faces) else [])
     return trimesh.util.concatenate(meshes)
@@ -384,7 +386,7 @@ def whole_shape(net, parts, category: str, *, resolution: int = 128, latent_step
 
     net = _check_baseline_net(net, "object", "whole_shape")
     seed = check_seed(seed)
-    points, normals, present = _clouds(parts, category, seed)
+    points, normals, present = _clouds(parts, category, seed, KEPT_AREA[category])
     net.eval()
     if latent_steps:
         z, _ = latent_optimize(net, points, normals, present, steps=latent_steps, seed=seed)

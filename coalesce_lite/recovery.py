@@ -29,6 +29,7 @@ import time
 import numpy as np
 
 from ._checks import check_category, check_positive_int, check_seed
+from .settings import KEPT_AREA
 
 __all__ = ["OFFSETS", "displacement_recovery", "recovery_summary"]
 
@@ -113,7 +114,7 @@ def displacement_recovery(category: str, *, offsets=OFFSETS, count: int = 10, se
         shape = data_gen.generate(category, shape_seed)
         parts = {k: v for k, v in erode(shape.mesh, shape.face_labels, shape.part_names).items()
                  if v is not None}
-        points, normals, present, _ = part_clouds(parts, names, seed)
+        points, normals, present, _ = part_clouds(parts, names, seed, kept=KEPT_AREA[category])
         if present.sum() < 2:
             continue
         for k in np.flatnonzero(present):

@@ -25,7 +25,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 __all__ = ["ModelConfig", "PAPER", "LITE", "CONFIGS", "TTOSettings", "PAPER_TTO", "LITE_TTO",
-           "PART_NAMES", "MIRROR_AXIS", "ALIGN_SAMPLES", "DECODERS", "N_POINTS", "N_LOCAL", "N_SURFACE", "N_MATCH", "LAMBDA", "ALPHA", "DEFAULT_TAU",
+           "PART_NAMES", "MIRROR_AXIS", "ALIGN_SAMPLES", "KEPT_AREA", "DECODERS", "N_POINTS", "N_LOCAL", "N_SURFACE", "N_MATCH", "LAMBDA", "ALPHA", "DEFAULT_TAU",
            "REACH_THRESHOLD", "N_CHAMFER", "N_CHAMFER_TABLES", "N_LFD_ROTATIONS", "MIN_FRAGMENT"]
 
 
@@ -53,10 +53,19 @@ PART_NAMES = {"chair": ("back", "seat", "leg", "arm"), "mug": ("body", "handle")
 #: mirror augmentation and mirrored second opinion reflect along it.
 MIRROR_AXIS = {"chair": 0, "mug": 2}
 #: Independent point samplings of every part whose alignment-network placements ``assemble``
-#: averages (``align_samples``). 1, as in the paper: on 60 held-out generated chairs (10 per
-#: trained family) 2 samplings took the mean placement error only from 0.0090 to 0.0087 and 4 to
-#: 0.0084, for about 0.1 s per part and extra sampling (``benchmarks/alignment_samples.py``).
+#: averages (``align_samples``). 1, as in the paper. On 60 held-out generated shapes per category
+#: (10 per trained family, mirrored opinion, each part at the training density) two samplings take
+#: the mean placement error from 0.0092 to 0.0086 for chairs and from 0.0075 to 0.0058 for mugs,
+#: for about 0.1 s per part and extra sampling (``benchmarks/alignment_samples.py``); but in the
+#: mixed-parts evaluation they left one more chair in two pieces (7 of 10 in one piece, against 8),
+#: and the stitched mugs under jitter moved only from 0.094 to 0.090.
 ALIGN_SAMPLES = 1
+#: The share of a whole shape's surface area that erosion keeps, per category: medians over 12
+#: generated shapes of every family (chairs 0.69-0.88 by family, mugs 0.93-0.96). The training
+#: data draws a part's points from the N_SURFACE dense samples of the whole shape that fall on it,
+#: so a small part (a mug's handle: 440-1900 samples) repeats many of them; ``part_clouds`` with
+#: a category draws each part's points at that density too (``part_points(..., distinct=)``).
+KEPT_AREA = {"chair": 0.75, "mug": 0.945}
 
 #: Decoder kinds of the joint synthesis network (``JointSynthesisNet(decoder=...)``, the
 #: ``decoder`` key of a checkpoint's metadata): the paper's IM-NET decoder, or the local decoder

@@ -57,6 +57,45 @@ def test_part_points_sorted_toward_the_cut(mug4):
     assert np.array_equal(p, again[0])
 
 
+def test_part_points_repeat_samples_at_the_training_density(mug4):
+    handle = mug4["handle"]
+    p, n, d = part_points(handle, 2048, seed=0, distinct=500)
+    assert p.shape == (2048, 3) and len(np.unique(p, axis=0)) <= 500
+    assert np.all(np.diff(d) >= 0)
+    # as many distinct samples as points, or more: the plain sampling, bit for bit
+    assert np.array_equal(part_points(handle, 2048, seed=0, distinct=5000)[0],
+                          part_points(handle, 2048, seed=0)[0])
+    with pytest.raises(ValueError, match="distinct"):
+        part_points(handle, 2048, distinct=0)
+
+
+def test_part_clouds_sample_each_part_at_the_training_density(mug4):
+    from coalesce_lite.assembly import part_clouds
+    from coalesce_lite.settings import KEPT_AREA, N_SURFACE
+    names = ["body", "handle"]
+    plain = part_clouds(mug4, names, 0)[0]
+    dense = part_clouds(mug4, names, 0, kept=KEPT_AREA["mug"])[0]
+    share = mug4["handle"].area / (mug4["handle"].area + mug4["body"].area)
+    distinct = N_SURFACE * KEPT_AREA["mug"] * share         # the handle's samples in the training data
+    assert distinct < 2048                                  # measured: 1875
+    assert len(np.unique(plain[1], axis=0)) == 2048
+    assert len(np.unique(dense[1], axis=0)) <= round(distinct)
+    assert np.array_equal(dense[0], plain[0])               # the body has more than 2048: unchanged
+    for bad in (0, 1.5, True, "mug"):
+        with pytest.raises(ValueError, match="kept"):
+            part_clouds(mug4, names, 0, kept=bad)
+    # a handle given 1000 times too large: with its scale in the assembled shape (what assemble
+    # passes, the alignment network's first placement) it gets the density it has in place
+    big = {"body": mug4["body"], "handle": mug4["handle"].copy().apply_scale(1000.0)}
+    plain_big = part_clouds(big, names, 0, kept=KEPT_AREA["mug"])[0]
+    scaled = part_clouds(big, names, 0, kept=KEPT_AREA["mug"], scale=[1.0, 1e-3])[0]
+    assert len(np.unique(scaled[1], axis=0)) == len(np.unique(dense[1], axis=0))
+    assert len(np.unique(plain_big[0], axis=0)) <= 32                # the body, crowded out: the floor
+    for bad in ([1.0], [1.0, 0.0], [1.0, np.nan]):
+        with pytest.raises(ValueError, match="scale"):
+            part_clouds(mug4, names, 0, kept=KEPT_AREA["mug"], scale=bad)
+
+
 def test_own_parts_unaligned(own_mug, mug4):
     result, again = own_mug
     names = list(mug4)

@@ -13,6 +13,7 @@ from coalesce_lite.evaluation import protocol_input
 from coalesce_lite.metrics import chamfer_distance
 from coalesce_lite.occupancy import contains
 from coalesce_lite.pretrained import load_pretrained
+from coalesce_lite.settings import KEPT_AREA
 from coalesce_lite.train import train_joints
 
 
@@ -146,7 +147,7 @@ def test_whole_shape_is_closed_and_latent_optimisation_lowers_its_loss(mug4):
     cd = chamfer_distance(mesh, mug4.ground_truth) * 1e3
     assert cd < 0.7, cd              # measured 0.34 at 4096 points (the eroded parts: 0.33); margin 2x
     from coalesce_lite.baselines import _clouds
-    points, normals, present = _clouds(mug4.parts, "mug", 0)
+    points, normals, present = _clouds(mug4.parts, "mug", 0, KEPT_AREA["mug"])
     z, history = latent_optimize(net, points, normals, present, steps=10)
     assert z.shape == (1, net.z_dim) and len(history) == 11 and history[-1] < history[0]
     with torch.no_grad():
