@@ -58,7 +58,8 @@ MIRROR_AXIS = {"chair": 0, "mug": 2}
 #: the mean placement error from 0.0092 to 0.0086 for chairs and from 0.0075 to 0.0058 for mugs,
 #: for about 0.1 s per part and extra sampling (``benchmarks/alignment_samples.py``); but in the
 #: mixed-parts evaluation they left one more chair in two pieces (7 of 10 in one piece, against 8),
-#: and the stitched mugs under jitter moved only from 0.094 to 0.090.
+#: and the stitched mugs under jitter moved only from 0.094 to 0.090 (both measured with the
+#: parts' areas taken as given, before ``assemble`` took them at a first placement).
 ALIGN_SAMPLES = 1
 #: The share of a whole shape's surface area that erosion keeps, per category: medians over 12
 #: generated shapes of every family (chairs 0.69-0.88 by family, mugs 0.93-0.96). The training
