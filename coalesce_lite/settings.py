@@ -64,8 +64,9 @@ ALIGN_SAMPLES = 1
 #: The share of a whole shape's surface area that erosion keeps, per category: medians over 12
 #: generated shapes of every family (chairs 0.69-0.88 by family, mugs 0.93-0.96). The training
 #: data draws a part's points from the N_SURFACE dense samples of the whole shape that fall on it,
-#: so a small part (a mug's handle: 440-1900 samples) repeats many of them; ``part_clouds`` with
-#: a category draws each part's points at that density too (``part_points(..., distinct=)``).
+#: so a small part (a mug's handle: 440-1900 samples) repeats many of them;
+#: ``part_clouds(..., kept=KEPT_AREA[category])``, which ``assemble`` uses, draws each part's points
+#: at that density too (``part_points(..., distinct=)``).
 KEPT_AREA = {"chair": 0.75, "mug": 0.945}
 
 #: Decoder kinds of the joint synthesis network (``JointSynthesisNet(decoder=...)``, the
