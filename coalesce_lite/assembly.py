@@ -484,8 +484,8 @@ def _placement(alignment, meshes, names, first, present, seed, samples, mirror, 
 
 
 def assemble(parts, category, *, model=None, align: bool = True, align_mirror: bool = True,
-             align_samples: int = ALIGN_SAMPLES, tto_rounds: int = LITE_TTO.rounds, resolution: int = 128, seed: int = 0, device="cpu",
-             progress: bool = False, tto_options=None) -> Assembly:
+             align_samples: int = ALIGN_SAMPLES, training_density: bool = True, tto_rounds: int = LITE_TTO.rounds,
+             resolution: int = 128, seed: int = 0, device="cpu", progress: bool = False, tto_options=None) -> Assembly:
     """Assemble eroded parts into one mesh: place, synthesise the joint, optimise, extract, stitch.
 
     Parameters
@@ -514,6 +514,12 @@ def assemble(parts, category, *, model=None, align: bool = True, align_mirror: b
         the points, and the mean of two is closer to the truth (mugs: 0.0075 -> 0.0058 off), at about
         0.1 s per part and extra sampling (``benchmarks/alignment_samples.py``). The joint
         network always reads the first sampling.
+    training_density : bool, default True
+        Sample every part at the density of the training data (:func:`part_clouds` with
+        ``kept=settings.KEPT_AREA[category]``; with ``align``, at the areas the parts have at the
+        network's first placement of distinct samples, then placed again from those). False:
+        2048 distinct samples of every part, placed once (for comparison: on held-out mugs the
+        alignment network places the parts 0.0088 off from those, 0.0075 at the training density).
     tto_rounds : int >= 0, default 10 (``LITE_TTO.rounds``; the paper: 25)
         Rounds of test-time optimisation; 0 skips it (a warning says so).
     resolution : int, default 128
@@ -563,6 +569,9 @@ def assemble(parts, category, *, model=None, align: bool = True, align_mirror: b
         if not isinstance(align_mirror, (bool, np.bool_)):
             raise ValueError(f"align_mirror must be True or False, got {align_mirror!r}")
         align_samples = check_positive_int(align_samples, "align_samples")
+        if not isinstance(training_density, (bool, np.bool_)):
+            raise ValueError(f"training_density must be True or False, got {training_density!r}")
+        kept = KEPT_AREA[category] if training_density else None
         tto_kwargs = tto_settings(tto_options)
         resolution = check_positive_int(resolution, "resolution", minimum=2)
         seed = check_seed(seed)
@@ -580,8 +589,7 @@ def assemble(parts, category, *, model=None, align: bool = True, align_mirror: b
         # at the training density of the parts as given; with alignment, distinct samples for the
         # network's first look, and again at the density of the parts as it places them (parts of
         # different objects may come at any size)
-        points, normals, present, sorted_ = part_clouds(meshes, names, seed,
-                                                        kept=None if align else KEPT_AREA[category])
+        points, normals, present, sorted_ = part_clouds(meshes, names, seed, kept=None if align else kept)
         for i, name in enumerate(names):
             if present[i] and not sorted_[i]:
                 warnings.append(f"part {name!r} has no open boundary (is it eroded?): its points are "
@@ -591,12 +599,13 @@ def assemble(parts, category, *, model=None, align: bool = True, align_mirror: b
         scale = np.ones(P)
         translation = np.zeros((P, 3))
         if align:
-            first, _ = _placement(alignment, meshes, names, (points, normals), present, seed, 1,
-                                  align_mirror, device)
-            points, normals, present, sorted_ = part_clouds(meshes, names, seed, kept=KEPT_AREA[category],
-                                                            scale=first)
+            first = None
+            if kept is not None:
+                first, _ = _placement(alignment, meshes, names, (points, normals), present, seed, 1,
+                                      align_mirror, device)
+                points, normals, present, sorted_ = part_clouds(meshes, names, seed, kept=kept, scale=first)
             scale, translation = _placement(alignment, meshes, names, (points, normals), present, seed,
-                                            align_samples, align_mirror, device, KEPT_AREA[category], first)
+                                            align_samples, align_mirror, device, kept, first)
             placed = (points.astype(np.float64) * scale[:, None, None] + translation[:, None, :])
             points = np.where(present[:, None, None], placed, 0.0).astype(np.float32)
         else:

@@ -150,6 +150,9 @@ def _parser() -> argparse.ArgumentParser:
     ev.add_argument("--no-baselines", action="store_true",
                     help="with --protocol: leave out the trained baselines (entire shape, with and "
                          "without latent optimisation; joints on un-eroded parts)")
+    ev.add_argument("--distinct-samples", action="store_true",
+                    help="with --protocol: assemble from 2048 distinct samples of every part instead of "
+                         "sampling each at the training data's density (write them elsewhere with --results)")
     ev.add_argument("--results", default="results", metavar="DIR",
                     help="folder for <category>_<protocol>.csv and .md (default: %(default)s)")
 
@@ -202,6 +205,9 @@ def _parser() -> argparse.ArgumentParser:
     asm.add_argument("--align-samples", type=int, default=ALIGN_SAMPLES, metavar="N",
                      help="point samplings of every part whose placements are averaged "
                           "(default: %(default)s, as in the paper)")
+    asm.add_argument("--distinct-samples", action="store_true",
+                     help="sample 2048 distinct points of every part instead of sampling each at the "
+                          "density of the training data (for comparison)")
     asm.add_argument("--tto-rounds", type=int, default=LITE_TTO.rounds, help="test-time optimisation rounds "
                                                                "(default: %(default)s; 0 skips it)")
     asm.add_argument("--resolution", type=int, default=128, help="joint grid (default: %(default)s)")
@@ -294,7 +300,8 @@ def _assemble(args) -> int:
     if not parts:
         raise ValueError(f"{args.from_file!r} has no part left after erosion")
     result = assemble(parts, args.category, align=not args.no_align, align_mirror=not args.no_mirror,
-                      align_samples=args.align_samples, tto_rounds=args.tto_rounds,
+                      align_samples=args.align_samples, training_density=not args.distinct_samples,
+                      tto_rounds=args.tto_rounds,
                       resolution=args.resolution, seed=args.seed, device=args.device, progress=True)
     picture = None
     if args.png is not None:
@@ -334,7 +341,8 @@ def _evaluate_protocol(args) -> int:
         from .baselines import baseline_methods
         methods = baseline_methods(args.category, seed=args.seed)
     result = evaluate_protocol(args.category, args.protocol, count=args.count, seed=args.seed,
-                               progress=True, methods=methods, family=args.family)
+                               progress=True, methods=methods, family=args.family,
+                               training_density=not args.distinct_samples)
     csv_path, md_path = write_results(result, args.results)
     written = f"{csv_path} and {md_path}"
     if args.protocol == "mixed":             # no ground truth: the pictures are part of the result
@@ -353,6 +361,9 @@ def _evaluate(args) -> int:
 
     if args.protocol is not None:
         return _evaluate_protocol(args)
+    if args.distinct_samples:
+        raise ValueError("--distinct-samples applies to --protocol (how assemble samples the parts); "
+                         "evaluate alignment|joints --data DIR reads the dataset's own points")
     if args.kind is None or args.data is None:
         raise ValueError("evaluate needs a kind (alignment or joints) with --data DIR, "
                          "or --category and --protocol")

@@ -157,7 +157,7 @@ _PROTOCOL_CODE = {"gt": 0, "sine": 1, "jitter": 2, "mixed": 3}
 ALIGNED = ("jitter", "mixed")
 #: The settings that ``coalesce-lite evaluate`` uses (the Markdown names any others).
 DEFAULT_SETTINGS = {"tto_rounds": LITE_TTO.rounds, "resolution": 128, "n_chamfer": N_CHAMFER,
-                    "n_lfd_rotations": N_LFD_ROTATIONS}
+                    "n_lfd_rotations": N_LFD_ROTATIONS, "training_density": True}
 
 
 @dataclass
@@ -237,6 +237,8 @@ class EvaluationResult:
     def command(self) -> str:
         """The command line that produces this result (see :func:`command_line`)."""
         line = command_line(self.category, self.protocol, self.count, self.seed, self.family)
+        if not self.settings.get("training_density", True):
+            line += " --distinct-samples"
         return line if any(m in self.methods for m in BASELINES) else line + " --no-baselines"
 
 
@@ -628,7 +630,7 @@ def _means(rows: list, methods: list) -> dict:
 def evaluate_protocol(category, protocol, *, count: int = 10, seed: int = 0, model=None,
                       progress: bool = True, methods=None, tto_rounds: int = LITE_TTO.rounds, resolution: int = 128,
                       n_chamfer: int = N_CHAMFER, family: str = "classic",
-                      n_lfd_rotations: int = N_LFD_ROTATIONS) -> EvaluationResult:
+                      n_lfd_rotations: int = N_LFD_ROTATIONS, training_density: bool = True) -> EvaluationResult:
     """Evaluate the method's stages and the baselines on the first ``count`` held-out shapes.
 
     Parameters
@@ -656,6 +658,9 @@ def evaluate_protocol(category, protocol, *, count: int = 10, seed: int = 0, mod
         Rotated dodecahedra per light field descriptor (Chen et al.: 10). Fewer render
         fewer silhouettes (10 each), faster and a coarser minimum over the rotations; the
         committed tables use 10.
+    training_density : bool, default True
+        Passed to :func:`coalesce_lite.assembly.assemble`: False samples 2048 distinct points of
+        every part instead of sampling at the training data's density (for comparison).
 
     Returns
     -------
@@ -693,7 +698,8 @@ def evaluate_protocol(category, protocol, *, count: int = 10, seed: int = 0, mod
         inp = protocol_input(category, shape_seed, protocol, seed, shape=shape, family=family)
         t = time.perf_counter()
         result = assemble(inp.parts, category, model=model, align=protocol in ALIGNED,
-                          tto_rounds=tto_rounds, resolution=resolution, seed=seed)
+                          tto_rounds=tto_rounds, resolution=resolution, seed=seed,
+                          training_density=training_density)
         t_assemble = time.perf_counter() - t
         warnings[shape_seed] = list(result.warnings)
         originals = placed_originals(inp, result)
@@ -701,7 +707,7 @@ def evaluate_protocol(category, protocol, *, count: int = 10, seed: int = 0, mod
                    for k, (mesh, gap) in _outputs(inp, result, originals).items()}
         t = time.perf_counter()
         plain = assemble(inp.parts, category, model=model, align=protocol in ALIGNED,
-                         tto_rounds=0, resolution=resolution, seed=seed)
+                         tto_rounds=0, resolution=resolution, seed=seed, training_density=training_density)
         outputs["stitched_no_tto"] = (plain.mesh, joint_gap(plain.parts, plain.joint_mesh),
                                       time.perf_counter() - t)
         # connection: the reach of each assembly's raw joint; joined for the stitched meshes only
@@ -725,7 +731,8 @@ def evaluate_protocol(category, protocol, *, count: int = 10, seed: int = 0, mod
     return EvaluationResult(category=category, protocol=protocol, count=count, seed=seed, methods=names,
                             rows=rows, means=_means(rows, names),
                             settings={"tto_rounds": tto_rounds, "resolution": resolution,
-                                      "n_chamfer": n_chamfer, "n_lfd_rotations": n_lfd_rotations},
+                                      "n_chamfer": n_chamfer, "n_lfd_rotations": n_lfd_rotations,
+                                      "training_density": bool(training_density)},
                             warnings=warnings, stitched=stitched, family=family)
 
 
@@ -762,7 +769,8 @@ def _format(value) -> str:
 
 def _markdown(result: EvaluationResult) -> str:
     lines = [f"`{result.command}`", ""]
-    if result.settings != DEFAULT_SETTINGS:
+    reachable = {**DEFAULT_SETTINGS, "training_density": result.settings.get("training_density", True)}
+    if result.settings != reachable:           # --distinct-samples is in the command
         lines += ["Settings not reachable from that command: "
                   + ", ".join(f"{k}={v}" for k, v in result.settings.items()), ""]
     seeds = ", ".join(str(s) for s in held_out_seeds(result.count))

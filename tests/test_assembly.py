@@ -96,6 +96,15 @@ def test_part_clouds_sample_each_part_at_the_training_density(mug4):
             part_clouds(mug4, names, 0, kept=KEPT_AREA["mug"], scale=bad)
 
 
+def test_training_density_can_be_turned_off(mug4):
+    dense = assemble(mug4, "mug", resolution=64, tto_rounds=0)
+    distinct = assemble(mug4, "mug", resolution=64, tto_rounds=0, training_density=False)
+    # the handle's points differ, so the network places it a little differently
+    assert dense.transforms["handle"]["scale"] != distinct.transforms["handle"]["scale"]
+    with pytest.raises(ValueError, match="training_density"):
+        assemble(mug4, "mug", training_density="yes")
+
+
 def test_own_parts_unaligned(own_mug, mug4):
     result, again = own_mug
     names = list(mug4)

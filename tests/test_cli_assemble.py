@@ -37,6 +37,23 @@ def test_assemble_writes_mesh_and_picture(tmp_path, part_files, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mug.glb", "mug.png"]
 
 
+def test_distinct_samples_flag_reaches_assemble(tmp_path, part_files, monkeypatch):
+    import coalesce_lite.assembly
+    seen = []
+    real = coalesce_lite.assembly.assemble
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs["training_density"])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(coalesce_lite.assembly, "assemble", spy)
+    for flag in ([], ["--distinct-samples"]):
+        rc = main(["assemble", f"body={part_files['body']}", f"handle={part_files['handle']}",
+                   "--category", "mug", "-o", str(tmp_path / "mug.ply")] + FAST + flag)
+        assert rc == 0
+    assert seen == [True, False]
+
+
 def _assert_refused(tmp_path, capsys, args, message):
     """``coalesce-lite assemble ARGS`` exits 2 with ``message`` on stderr and writes no output."""
     out = tmp_path / "out.ply"

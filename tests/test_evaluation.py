@@ -1,4 +1,5 @@
 """Tests of the evaluation protocols (coalesce_lite.evaluation): inputs, one small run, the files."""
+import dataclasses
 import math
 
 import numpy as np
@@ -260,6 +261,8 @@ def test_cli_evaluate_protocol_argument_errors(tmp_path, capsys):
                           (["evaluate", "--category", "mug", "--protocol", "gt", "--mirror"], "apply to evaluate alignment"),
                           (["evaluate", "--category", "mug", "--protocol", "gt", "--drop", "back=1"],
                            "apply to evaluate alignment"),
+                          (["evaluate", "alignment", "--data", str(tmp_path), "--distinct-samples"],
+                           "applies to --protocol"),
                           (["evaluate", "--category", "mug", "--protocol", "gt", "--count", "0",
                             "--results", str(tmp_path / "r")], "count")):
         assert main(args) == 2
@@ -294,6 +297,9 @@ def test_a_family_of_designs_is_evaluated_under_its_own_name(tmp_path):
     assert mixed.params["sources"] == ev.mixed_sources("mug", 4, "bowl") == {"body": 4, "handle": 9}
     result = evaluate_protocol("mug", "gt", count=1, family="top_handle", **SMALL)
     assert result.family == "top_handle" and "--family top_handle" in result.command
+    assert result.settings["training_density"] and "--distinct-samples" not in result.command
+    distinct = dataclasses.replace(result, settings={**result.settings, "training_density": False})
+    assert "--distinct-samples" in distinct.command                  # the flag that reproduces it
     csv_path, md_path = write_results(result, tmp_path)
     assert csv_path.name == "mug-top_handle_gt.csv" and "of the family `top_handle`" in md_path.read_text()
     assert {r["method"] for r in read_rows(csv_path)} == set(result.methods)
