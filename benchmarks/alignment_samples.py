@@ -59,7 +59,7 @@ def errors(net, category, family, seed, samples, mirror, kept):
     return np.array(out)
 
 
-def training_errors(net, category, family, seed, samples, mirror, kept=None):
+def training_errors(net, category, family, seed, samples, mirror):
     """(samples, 2): the same with the part points drawn as the training data draws them."""
     shape = data_gen.generate(category, seed, family=family)
     clouds = [erode_points(shape.mesh, shape.face_labels, shape.part_names, seed=shape.seed + 1000 * k)
@@ -89,9 +89,12 @@ def main(argv=None):
     for family in families:
         for seed in held_out_seeds(args.count):
             for mirror in (False, True):
-                fn = training_errors if args.sampling == "training" else errors
-                kept = KEPT_AREA[args.category] if args.sampling == "assemble" else None
-                table[mirror].append(fn(net, args.category, family, seed, args.samples, mirror, kept))
+                if args.sampling == "training":
+                    row = training_errors(net, args.category, family, seed, args.samples, mirror)
+                else:
+                    kept = KEPT_AREA[args.category] if args.sampling == "assemble" else None
+                    row = errors(net, args.category, family, seed, args.samples, mirror, kept)
+                table[mirror].append(row)
     shapes = len(families) * args.count
     print(f"{args.category}, {shapes} held-out shapes ({', '.join(families)}; seeds "
           f"{held_out_seeds(args.count)[0]}..{held_out_seeds(args.count)[-1]}), sampling as {args.sampling}, "

@@ -222,7 +222,10 @@ class AlignmentData(torch.utils.data.Dataset):
         if isinstance(mirror, bool) or not isinstance(mirror, (int, float)) or not 0.0 <= mirror <= 1.0:
             raise ValueError(f"mirror must be a probability in [0, 1], got {mirror!r}")
         self.mirror = float(mirror)
-        self.mirror_axis = MIRROR_AXIS[self.dataset.category]
+        self.mirror_axis = MIRROR_AXIS.get(self.dataset.category)
+        if self.mirror and self.mirror_axis is None:
+            raise ValueError(f"mirror augmentation needs a category with a known plane of symmetry "
+                             f"({sorted(MIRROR_AXIS)}); this dataset is of {self.dataset.category!r}")
         self.seed = check_seed(seed)
         self.epoch = 0
         self._frames = {}                            # (shape index, parts kept) -> (centre, diagonal)

@@ -78,7 +78,7 @@ def test_part_dropout_draws_per_epoch_and_bad_rates(chairs):
             AlignmentData(chairs, "train", drop=drop)
 
 
-def test_mirror_augmentation_reflects_inputs_and_targets(chairs, mugs):
+def test_mirror_augmentation_reflects_inputs_and_targets(chairs, mugs, monkeypatch):
     for shapes, axis in [(chairs, 0), (mugs, 2)]:
         first = AlignmentData(shapes, "train").part_names[0]
         data = AlignmentData(shapes, "train", mirror=1.0, drop={first: 0.5}, seed=3)
@@ -103,6 +103,11 @@ def test_mirror_augmentation_reflects_inputs_and_targets(chairs, mugs):
     for bad in (1.5, -0.1, True, "0.5"):
         with pytest.raises(ValueError, match=r"mirror must be a probability in \[0, 1\]"):
             AlignmentData(chairs, "train", mirror=bad)
+    import coalesce_lite.training_data
+    monkeypatch.setattr(coalesce_lite.training_data, "MIRROR_AXIS", {"chair": 0})   # a category without one
+    with pytest.raises(ValueError, match="plane of symmetry"):
+        AlignmentData(mugs, "train", mirror=0.5)
+    assert AlignmentData(mugs, "train").mirror == 0.0                              # without mirroring: fine
 
 
 def test_bar_chairs_repeated_in_train_only(chairs):
