@@ -11,6 +11,7 @@ axis, test-time optimisation cannot put a part back along that axis.
 Run from the repository root, with the virtual environment active::
 
     python benchmarks/tto_h_scan.py            # mug handles 0, 1, 2 and chair backs 0, 1; about 1 min
+    python benchmarks/tto_h_scan.py --decoders local --match even nearest     # the two N(J) rules
 
 Prints one line per shape, part and network: for each axis the displacement
 with the lowest h, h at the truth, the lowest h and the range of h.
@@ -33,34 +34,40 @@ OFFSETS = np.linspace(-0.04, 0.04, 17)
 CASES = (("mug", "handle", (0, 1, 2)), ("chair", "back", (0, 1)))
 
 
-def scan(net, category, part, seed):
-    """h at every offset along each axis: (3, len(OFFSETS)) array."""
+def scan(net, category, part, seed, match="even"):
+    """h at every offset along each axis: (3, len(OFFSETS)) array (N(J) by ``match``)."""
     names = list(data_gen.PART_NAMES[category])
     k = names.index(part)
     shape = data_gen.generate(category, seed)
     parts = {n: m for n, m in erode(shape.mesh, shape.face_labels, shape.part_names).items() if m is not None}
-    points, normals, present, _ = part_clouds(parts, names, 0, kept=KEPT_AREA[category])
+    points, normals, present, _, distance = part_clouds(parts, names, 0, kept=KEPT_AREA[category],
+                                                        distances=True)
     h = np.zeros((3, len(OFFSETS)))
     for axis in range(3):
         for j, offset in enumerate(OFFSETS):
             moved = points.copy()
             moved[k, :, axis] += offset
-            h[axis, j] = tto_objective(net, moved, normals, present)
+            h[axis, j] = tto_objective(net, moved, normals, present, match=match, distances=distance)
     return h
 
 
 def main(argv=None) -> int:
-    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args(argv)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--match", nargs="+", default=["even"], choices=["even", "nearest"],
+                        help="how N(J) is chosen (test_time_optimize's match); several: one line each")
+    parser.add_argument("--decoders", nargs="+", default=["local", "imnet"], choices=["local", "imnet"])
+    args = parser.parse_args(argv)
     torch.set_num_threads(1)
     centre = len(OFFSETS) // 2
     for category, part, seeds in CASES:
-        for decoder in ("local", "imnet"):
+        for decoder in args.decoders:
             net = load_pretrained("joints", category, decoder=decoder)[0]
             for seed in seeds:
-                h = scan(net, category, part, seed)
-                cells = [f"{'xyz'[a]}: argmin {OFFSETS[h[a].argmin()]:+.3f} h(0) {h[a, centre]:.3f} "
-                         f"min {h[a].min():.3f} range {np.ptp(h[a]):.3f}" for a in range(3)]
-                print(f"{category} {seed} {part} {decoder:5s} | " + " | ".join(cells), flush=True)
+                for match in args.match:
+                    h = scan(net, category, part, seed, match)
+                    cells = [f"{'xyz'[a]}: argmin {OFFSETS[h[a].argmin()]:+.3f} h(0) {h[a, centre]:.3f} "
+                             f"min {h[a].min():.3f} range {np.ptp(h[a]):.3f}" for a in range(3)]
+                    print(f"{category} {seed} {part} {decoder:5s} {match:7s} | " + " | ".join(cells), flush=True)
     return 0
 
 

@@ -12,8 +12,9 @@ test set.
 
 Run from the repository root, with the virtual environment active::
 
-    python benchmarks/tto_validation.py                 # 4 chairs + 4 mugs, 2 protocols, 6 settings
+    python benchmarks/tto_validation.py                 # 4 chairs + 4 mugs, 2 protocols, every setting
     python benchmarks/tto_validation.py --count 2 --categories mug
+    python benchmarks/tto_validation.py --count 6 --variants "no TTO" "lite, monotone, 10 rounds, nearest"
 
 Prints one Markdown table per category and protocol (mean over the shapes) and
 the pair with the lowest mean stitched Chamfer distance over everything;
@@ -50,6 +51,12 @@ VARIANTS = (
     ("lite, monotone", 25, dict(LITE, step_rule="monotone")),
     ("lite, monotone, patience 3", 25, dict(LITE, step_rule="monotone", patience=3)),
     ("lite, monotone, 10 rounds", 10, dict(LITE, step_rule="monotone")),
+    # added later, run with --variants (results/tto_validation.md has the seven above)
+    ("lite, monotone, 10 rounds, transforms only", 10, dict(LITE, lr_decoder=1e-12, step_rule="monotone")),
+    ("lite, monotone, 10 rounds, decoder only", 10, dict(LITE, lr_transform=1e-12, step_rule="monotone")),
+    ("lite, monotone, 10 rounds, nearest", 10, dict(LITE, step_rule="monotone", match="nearest")),
+    ("lite, monotone, nearest", 25, dict(LITE, step_rule="monotone", match="nearest")),
+    ("paper, monotone, nearest", 25, dict(PAPER, step_rule="monotone", match="nearest")),
 )
 
 
@@ -76,7 +83,11 @@ def main(argv=None):
     parser.add_argument("--json", default=None, help="also write the rows here")
     parser.add_argument("--joints", nargs="*", default=[], metavar="CATEGORY=PATH",
                         help="a joint network checkpoint to use instead of the shipped one")
+    parser.add_argument("--variants", nargs="+", default=None, metavar="NAME",
+                        choices=[name for name, _, _ in VARIANTS],
+                        help="run only these variants (default: all), e.g. 'no TTO'")
     args = parser.parse_args(argv)
+    variants = [v for v in VARIANTS if args.variants is None or v[0] in args.variants]
     joints = dict(spec.split("=", 1) for spec in args.joints)
     torch.set_num_threads(1)
     rows = []
@@ -87,7 +98,7 @@ def main(argv=None):
         for protocol in args.protocols:
             for seed in training_seeds(args.count):
                 inp = protocol_input(category, seed, protocol)
-                for name, rounds, options in VARIANTS:
+                for name, rounds, options in variants:
                     t = time.perf_counter()
                     r = assemble(inp.parts, category, model=model, align=protocol == "jitter",
                                  tto_rounds=rounds, tto_options=options)
@@ -105,14 +116,14 @@ def main(argv=None):
             print(f"### {category}, {protocol}, training seeds {training_seeds(args.count)}\n")
             print("| variant | before | after | stitched | one piece | joined | s |\n"
                   "|---|---:|---:|---:|---:|---:|---:|")
-            for name, _, _ in VARIANTS:
+            for name, _, _ in variants:
                 mine = [r for r in rows if (r["category"], r["protocol"], r["variant"]) == (category, protocol, name)]
                 m = {k: np.mean([r[k] for r in mine]) for k in ("before", "after", "stitched", "seconds")}
                 print(f"| {name} | {m['before']:.3f} | {m['after']:.3f} | {m['stitched']:.3f} | "
                       f"{sum(r['pieces'] == 1 for r in mine)}/{len(mine)} | {sum(r['joined'] for r in mine)}/{len(mine)} "
                       f"| {m['seconds']:.1f} |")
             print()
-    score = {name: np.mean([r["stitched"] for r in rows if r["variant"] == name]) for name, _, _ in VARIANTS}
+    score = {name: np.mean([r["stitched"] for r in rows if r["variant"] == name]) for name, _, _ in variants}
     best = min(score, key=score.get)
     print(f"lowest mean stitched Chamfer x1e3 over everything: {best} ({score[best]:.3f}; "
           + ", ".join(f"{k} {v:.3f}" for k, v in score.items()) + ")")

@@ -305,7 +305,7 @@ def part_points(mesh, n: int = N_POINTS, seed=0, distinct=None):
     return points.astype(np.float32), normals.astype(np.float32), distance
 
 
-def part_clouds(parts, names, seed=0, draw: int = 0, kept=None, scale=None):
+def part_clouds(parts, names, seed=0, draw: int = 0, kept=None, scale=None, distances: bool = False):
     """The network inputs of placed part meshes: :func:`part_points` of each, in part order.
 
     Parameters
@@ -332,6 +332,8 @@ def part_clouds(parts, names, seed=0, draw: int = 0, kept=None, scale=None):
         area counts ``scale[i] ** 2`` times (:func:`assemble` passes the alignment network's
         first placement: parts of different objects may come at any size). Default: the parts'
         areas as given.
+    distances : bool, default False
+        Also return each point's distance to its part's open boundary.
 
     Returns
     -------
@@ -339,6 +341,9 @@ def part_clouds(parts, names, seed=0, draw: int = 0, kept=None, scale=None):
     present : (P,) bool
     sorted : (P,) bool
         Whether the part has an open boundary, so that its points are sorted toward a joint.
+    distance : (P, N_POINTS) float64, only with ``distances=True``
+        In the units of the meshes as given, ascending within a block; ``inf`` for absent parts
+        and parts without an open boundary (test-time optimisation's ``match="nearest"``).
     """
     distinct = {}
     if kept is not None:
@@ -356,12 +361,15 @@ def part_clouds(parts, names, seed=0, draw: int = 0, kept=None, scale=None):
     normals = np.zeros((P, N_POINTS, 3), np.float32)
     present = np.zeros(P, bool)
     sorted_ = np.zeros(P, bool)
+    distance = np.full((P, N_POINTS), np.inf)
     for i, name in enumerate(names):
         if name in parts:
             draw_seed = [seed, i] if draw == 0 else [seed, i, draw]
-            points[i], normals[i], dist = part_points(parts[name], N_POINTS, seed=draw_seed,
-                                                      distinct=distinct.get(name))
-            present[i], sorted_[i] = True, np.isfinite(dist[0])
+            points[i], normals[i], distance[i] = part_points(parts[name], N_POINTS, seed=draw_seed,
+                                                             distinct=distinct.get(name))
+            present[i], sorted_[i] = True, np.isfinite(distance[i, 0])
+    if distances:
+        return points, normals, present, sorted_, distance
     return points, normals, present, sorted_
 
 
@@ -415,7 +423,7 @@ def parts_from(category: str, sources) -> dict:
 # ----------------------------------------------------------------------------- the pipeline
 
 _TTO_OPTIONS = ("lr_transform", "lr_decoder", "betas", "lam", "n", "schedule", "patience", "tol",
-                "step_rule")
+                "step_rule", "match")
 #: The TTO settings ``assemble`` uses unless told otherwise (with ``LITE_TTO.rounds``, 10 rounds): a
 #: tenth of the paper's step for the transforms (0.002), 0.3 of its 1e-4 for the decoder, and steps
 #: that raise h undone. Chosen on *training* shapes by ``benchmarks/tto_validation.py``
@@ -532,7 +540,9 @@ def assemble(parts, category, *, model=None, align: bool = True, align_mirror: b
     tto_options : dict, optional
         Keyword arguments of :func:`coalesce_lite.tto.test_time_optimize` (``lr_transform``,
         ``lr_decoder``, ``betas``, ``lam``, ``n``, ``schedule``, ``patience``, ``tol``,
-        ``step_rule``), over :data:`TTO_DEFAULTS` (step sizes
+        ``step_rule``, ``match``: ``"nearest"`` chooses N(J) as training did, from the
+        points' distances to their parts' open boundaries, which ``assemble`` passes), over
+        :data:`TTO_DEFAULTS` (step sizes
         2e-4 and 3e-5, validated for the lite networks). The paper's step sizes:
         ``tto_options={"lr_transform": 0.002, "lr_decoder": 1e-4}``.
 
@@ -589,7 +599,8 @@ def assemble(parts, category, *, model=None, align: bool = True, align_mirror: b
         # at the training density of the parts as given; with alignment, distinct samples for the
         # network's first look, and again at the density of the parts as it places them (parts of
         # different objects may come at any size)
-        points, normals, present, sorted_ = part_clouds(meshes, names, seed, kept=None if align else kept)
+        points, normals, present, sorted_, distance = part_clouds(meshes, names, seed, kept=None if align else kept,
+                                                                  distances=True)
         for i, name in enumerate(names):
             if present[i] and not sorted_[i]:
                 warnings.append(f"part {name!r} has no open boundary (is it eroded?): its points are "
@@ -603,11 +614,13 @@ def assemble(parts, category, *, model=None, align: bool = True, align_mirror: b
             if kept is not None:
                 first, _ = _placement(alignment, meshes, names, (points, normals), present, seed, 1,
                                       align_mirror, device)
-                points, normals, present, sorted_ = part_clouds(meshes, names, seed, kept=kept, scale=first)
+                points, normals, present, sorted_, distance = part_clouds(meshes, names, seed, kept=kept,
+                                                                          scale=first, distances=True)
             scale, translation = _placement(alignment, meshes, names, (points, normals), present, seed,
                                             align_samples, align_mirror, device, kept, first)
             placed = (points.astype(np.float64) * scale[:, None, None] + translation[:, None, :])
             points = np.where(present[:, None, None], placed, 0.0).astype(np.float32)
+            distance = distance * scale[:, None]                 # in the assembled frame
         else:
             warnings.append("alignment skipped (align=False): the parts keep their given placement")
         aligned = {name: _apply(meshes[name], scale[i], translation[i])
@@ -623,8 +636,8 @@ def assemble(parts, category, *, model=None, align: bool = True, align_mirror: b
         if tto_rounds > 0:
             from .tto import test_time_optimize
             result_tto = test_time_optimize(joints, points, normals, present, rounds=tto_rounds, seed=seed,
-                                            category=category, device=device, progress=progress,
-                                            **tto_kwargs)
+                                            distances=distance, category=category, device=device,
+                                            progress=progress, **tto_kwargs)
             net = result_tto.model
             s2 = result_tto.scale.astype(np.float64)
             t2 = result_tto.translation.astype(np.float64)

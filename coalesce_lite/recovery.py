@@ -114,7 +114,8 @@ def displacement_recovery(category: str, *, offsets=OFFSETS, count: int = 10, se
         shape = data_gen.generate(category, shape_seed)
         parts = {k: v for k, v in erode(shape.mesh, shape.face_labels, shape.part_names).items()
                  if v is not None}
-        points, normals, present, _ = part_clouds(parts, names, seed, kept=KEPT_AREA[category])
+        points, normals, present, _, distance = part_clouds(parts, names, seed, kept=KEPT_AREA[category],
+                                                            distances=True)
         if present.sum() < 2:
             continue
         for k in np.flatnonzero(present):
@@ -125,7 +126,7 @@ def displacement_recovery(category: str, *, offsets=OFFSETS, count: int = 10, se
                 moved[k] += d.astype(np.float32)
                 t = time.perf_counter()
                 r = test_time_optimize(model, moved, normals, present, rounds=rounds, seed=seed,
-                                       category=category, **options)
+                                       distances=distance, category=category, **options)
                 seconds = time.perf_counter() - t
                 shift = r.points.astype(np.float64) - points.astype(np.float64)      # from the truth
                 mean_shift = shift.mean(axis=1)                                       # (P, 3)

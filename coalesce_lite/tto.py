@@ -8,7 +8,9 @@ the part-joint matching term,
 
 over a scale ``s_i`` and a translation ``t_i`` per part and the weights ``W``
 of the IM-NET decoder. ``N(J)`` are 1024 part points near the joint
-(:func:`match_points_from_parts`), ``n`` their unit normals, ``lam = 0.005``.
+(:func:`match_points_from_parts`: shared evenly by the present parts, or with
+``match="nearest"`` the 1024 nearest their parts' open boundaries, as the
+training data chose them), ``n`` their unit normals, ``lam = 0.005``.
 Just outside the part surface (``p + lam n``) the field should be empty,
 just inside (``p - lam n``) full: the joint's 0.5 level set then runs into
 the parts' open boundaries.
@@ -88,6 +90,7 @@ from .nn.pointnet2 import reuse_farthest_points
 from .settings import PAPER_TTO
 
 __all__ = ["N_MATCH", "ROUNDS", "LR_TRANSFORM", "LR_DECODER", "BETAS", "LAMBDA", "SCHEDULES", "STEP_RULES",
+           "MATCH_RULES",
            "TTOResult", "match_points_from_parts", "tto_objective", "test_time_optimize"]
 
 # The paper's settings (coalesce_lite.settings.PAPER_TTO), the defaults of this module's functions.
@@ -107,6 +110,9 @@ SCHEDULES = ("constant", "cosine")
 #: Step rules (``test_time_optimize(step_rule=...)``): every Adam step (the paper), or only those
 #: that do not raise h.
 STEP_RULES = ("adam", "monotone")
+#: How N(J) is chosen (``match=``): ``n / K`` first points of each of the K present parts, or the
+#: ``n`` points of all parts nearest their parts' open boundaries, as training chose them.
+MATCH_RULES = ("even", "nearest")
 
 
 # ----------------------------------------------------------------------------- checks
@@ -174,29 +180,67 @@ def _split_counts(present: np.ndarray, n: int, n_points: int) -> np.ndarray:
     return counts
 
 
-def _match_index(present: np.ndarray, n: int, n_points: int):
-    """(part index (n,), point index (n,)) of the match points."""
-    counts = _split_counts(present, n, n_points)
-    part = np.repeat(np.arange(len(present)), counts)
-    point = np.concatenate([np.arange(c) for c in counts])
-    return part, point
+def _check_match(match, distances, present: np.ndarray, n_points: int):
+    """``distances`` as a (P, N) float64 array for ``match="nearest"``, None for ``"even"``; checked."""
+    if match not in MATCH_RULES:
+        raise ValueError(f"match must be one of {list(MATCH_RULES)}, got {match!r}")
+    if match == "even":
+        return None
+    if distances is None:
+        raise ValueError('match="nearest" needs distances, the distance of every point to the open boundary '
+                         "of its part (part_clouds(..., distances=True), PartPoints.joint_distance)")
+    d = _to_numpy(distances, "distances")
+    if d.shape != (len(present), n_points):
+        raise ValueError(f"distances must have shape {(len(present), n_points)}: one per point, got {d.shape}")
+    rows = d[present]
+    if np.isnan(rows).any() or (rows < 0).any():
+        raise ValueError("distances of the present parts must be non-negative (inf where a part has no open "
+                         "boundary), got NaN or negative values")
+    return d
+
+
+def _match_index(present: np.ndarray, n: int, n_points: int, distances=None):
+    """(part index (n,), point index (n,)) of the match points, ascending by part, then point.
+
+    ``distances`` None: the even split; a (P, N) array: the ``n`` present points of smallest
+    distance (ties by part, then point; a part without open boundary has ``inf`` everywhere).
+    """
+    if distances is None:
+        counts = _split_counts(present, n, n_points)
+        part = np.repeat(np.arange(len(present)), counts)
+        point = np.concatenate([np.arange(c) for c in counts])
+        return part, point
+    if n > int(present.sum()) * n_points:
+        raise ValueError(f"n={n} match points, but the {int(present.sum())} present part(s) have only "
+                         f"{int(present.sum()) * n_points} points")
+    d = np.where(present[:, None], distances, np.nan)          # absent parts never chosen
+    flat = np.flatnonzero(present.repeat(n_points))
+    pick = flat[np.argsort(d.ravel()[flat], kind="stable")[:n]]
+    pick.sort()
+    return pick // n_points, pick % n_points
 
 
 # ----------------------------------------------------------------------------- match points
 
-def match_points_from_parts(points, normals, present, n: int = N_MATCH):
+def match_points_from_parts(points, normals, present, n: int = N_MATCH, *, match: str = "even",
+                            distances=None):
     """The near-joint points N(J) of the present parts, found without ground truth.
 
     Every part's points come sorted by distance to the joint (the first ones
     are the nearest, as :func:`coalesce_lite.erosion.erode_points` stores
-    them), so N(J) is the first points of each present part. The ``n``
-    points are shared *evenly* by the present parts (``n // K`` each for K
-    present parts; the first ``n % K`` present parts, in part order, get one
-    more): the joint must meet every part, and the size of a part says
-    nothing about how much of its boundary the joint touches. (Training used
-    the 1024 points globally nearest to the joint, which a test input cannot
-    know: joint distances are not comparable between parts from different
-    objects.)
+    them), so N(J) is taken from the first points of the present parts, by
+    one of two rules (``match``):
+
+    - ``"even"`` (default): the ``n`` points are shared *evenly* by the
+      present parts (``n // K`` each for K present parts; the first ``n % K``
+      present parts, in part order, get one more): the joint must meet every
+      part, whatever its size. A part with a short boundary (a leg) then
+      lends points far from its cut: on training chair 0 the legs' share
+      reaches 0.12 from their boundary.
+    - ``"nearest"``: the ``n`` points of all present parts nearest their
+      parts' open boundaries (``distances``), as the training data chose the
+      matching points (the 1024 eroded samples nearest the segmentation
+      boundary). On training chair 0 they all lie within 0.027 of a boundary.
 
     Parameters
     ----------
@@ -207,6 +251,11 @@ def match_points_from_parts(points, normals, present, n: int = N_MATCH):
     present : (P,) bool array_like
     n : int, default 1024
         Size of N(J); at most ``K * N``.
+    match : {"even", "nearest"}, default "even"
+    distances : (P, N) array_like, optional
+        Needed by ``"nearest"``: each point's distance to its part's open boundary, in the
+        units of ``points`` (``part_clouds(..., distances=True)``, or
+        ``PartPoints.joint_distance``); ``inf`` for a part without one.
 
     Returns
     -------
@@ -224,7 +273,8 @@ def match_points_from_parts(points, normals, present, n: int = N_MATCH):
     """
     n = check_positive_int(n, "n")
     points, normals, present = _check_parts(points, normals, present)
-    part, point = _match_index(present, n, points.shape[1])
+    distances = _check_match(match, distances, present, points.shape[1])
+    part, point = _match_index(present, n, points.shape[1], distances)
     nrm = normals[part, point]
     nrm = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
     return points[part, point].astype(np.float32), nrm.astype(np.float32), part.astype(np.int64)
@@ -264,7 +314,7 @@ def _inputs(net, points, normals, present, category, device):
 
 
 def tto_objective(net, points, normals, present, *, n: int = N_MATCH, lam: float = LAMBDA,
-                  category=None) -> float:
+                  match: str = "even", distances=None, category=None) -> float:
     """The matching objective h of parts placed as given, with the network as it is.
 
     Parameters
@@ -275,6 +325,8 @@ def tto_objective(net, points, normals, present, *, n: int = N_MATCH, lam: float
     present : (P,) bool array_like
     n : int, default 1024, size of N(J) (:func:`match_points_from_parts`)
     lam : float, default 0.005
+    match : {"even", "nearest"}, default "even"; distances : (P, N) array_like, optional
+        How N(J) is chosen (:func:`match_points_from_parts`).
     category : str, optional, checked against the network's category
 
     Returns
@@ -294,7 +346,8 @@ def tto_objective(net, points, normals, present, *, n: int = N_MATCH, lam: float
     lam = check_positive_float(lam, "lam")
     device = net.device if hasattr(net, "device") else "cpu"
     placed, nrm, pres, present_np = _inputs(net, points, normals, present, category, device)
-    part, point = _match_index(present_np, n, placed.shape[2])
+    distances = _check_match(match, distances, present_np, placed.shape[2])
+    part, point = _match_index(present_np, n, placed.shape[2], distances)
     was_training = net.training
     net.eval()
     try:
@@ -476,7 +529,7 @@ def test_time_optimize(net, points, normals, present, *, rounds: int = ROUNDS,
                        lr_transform: float = LR_TRANSFORM, lr_decoder: float = LR_DECODER,
                        betas=BETAS, lam: float = LAMBDA, n: int = N_MATCH, seed: int = 0,
                        schedule: str = "constant", patience=None, tol: float = 1e-3,
-                       step_rule: str = "adam", category=None,
+                       step_rule: str = "adam", match: str = "even", distances=None, category=None,
                        device="cpu", progress: bool = False) -> TTOResult:
     """Alternate Adam on the part transforms and on the decoder weights (paper 3.3).
 
@@ -527,6 +580,13 @@ def test_time_optimize(net, points, normals, present, *, rounds: int = ROUNDS,
         rule costs an encoder pass only for a transform step it undoes.
         ``history`` records the objective each step starts from, after any undo, and
         ``TTOResult.undone`` the steps undone.
+    match : {"even", "nearest"}, default "even"
+        How N(J) is chosen (:func:`match_points_from_parts`): ``n / K`` points of each part,
+        or the ``n`` nearest their parts' open boundaries, as in training.
+    distances : (P, N) array_like, optional
+        Each point's distance to its part's open boundary, in the units of ``points``; needed
+        by ``match="nearest"``. The choice is made once, at the start (the points keep their
+        order under the transforms).
     category : str, optional
         When given, the network must be of this category.
     device : str or torch.device, default "cpu"
@@ -542,7 +602,8 @@ def test_time_optimize(net, points, normals, present, *, rounds: int = ROUNDS,
     ValueError
         ``rounds < 1``, non-positive step sizes, bad ``betas``, wrong shapes, non-finite points
         or normals, no present part, fewer points per part than the encoders need, a part whose
-        points all coincide, a network that is not a JointSynthesisNet or is of another category.
+        points all coincide, a network that is not a JointSynthesisNet or is of another category,
+        an unknown ``match`` or ``"nearest"`` without valid ``distances``.
 
     Examples
     --------
@@ -567,7 +628,8 @@ def test_time_optimize(net, points, normals, present, *, rounds: int = ROUNDS,
     tol = check_positive_float(tol, "tol")
     device = check_device(device)
     x, nrm, pres, present_np = _inputs(net, points, normals, present, category, device)
-    part, point = _match_index(present_np, n, x.shape[2])
+    distances = _check_match(match, distances, present_np, x.shape[2])
+    part, point = _match_index(present_np, n, x.shape[2], distances)
 
     from tqdm.auto import tqdm
 

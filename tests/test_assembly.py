@@ -96,6 +96,19 @@ def test_part_clouds_sample_each_part_at_the_training_density(mug4):
             part_clouds(mug4, names, 0, kept=KEPT_AREA["mug"], scale=bad)
 
 
+def test_part_clouds_return_the_distances_to_the_open_boundaries_when_asked(mug4):
+    from coalesce_lite.assembly import part_clouds
+    names = ["body", "handle"]
+    only_body = {"body": mug4["body"]}
+    plain = part_clouds(only_body, names, 0)
+    *same, distance = part_clouds(only_body, names, 0, distances=True)
+    assert len(plain) == 4 and all(np.array_equal(a, b) for a, b in zip(plain, same))
+    assert distance.shape == (2, 2048) and np.all(np.diff(distance[0]) >= 0) and distance[0, 0] >= 0
+    assert np.isinf(distance[1]).all()                      # the absent handle
+    expected = part_points(mug4["body"], 2048, seed=[0, 0])[2]
+    np.testing.assert_array_equal(distance[0], expected)
+
+
 def test_training_density_can_be_turned_off(mug4):
     dense = assemble(mug4, "mug", resolution=64, tto_rounds=0)
     distinct = assemble(mug4, "mug", resolution=64, tto_rounds=0, training_density=False)

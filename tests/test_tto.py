@@ -65,6 +65,48 @@ def test_match_points_are_the_first_points_of_each_present_part_shared_evenly():
         tto.match_points_from_parts(pts, nrm, [True, False, False, False], n=1024)
 
 
+def test_nearest_match_points_are_those_nearest_their_parts_boundaries():
+    """match="nearest": the n present points of smallest distance, whatever part they are on."""
+    rng = np.random.default_rng(1)
+    pts = rng.random((3, 50, 3))
+    nrm = rng.normal(size=(3, 50, 3))
+    dist = np.sort(rng.random((3, 50)), axis=1)
+    dist[0] += 0.5                                       # part 0 lies far from every boundary
+    dist[1, :10] = 0.0                                   # ties: broken by part, then point
+    present = [True, True, False]
+    p, n, lab = tto.match_points_from_parts(pts, nrm, present, n=30, match="nearest", distances=dist)
+    flat = np.concatenate([dist[0], dist[1]])
+    expected = np.sort(np.argsort(flat, kind="stable")[:30])
+    assert lab.tolist() == (expected // 50).tolist() and np.all(np.diff(lab) >= 0)
+    assert np.bincount(lab, minlength=3)[2] == 0         # an absent part lends no point
+    np.testing.assert_allclose(p, np.concatenate([pts[0], pts[1]])[expected], rtol=1e-6)
+    # the even rule ignores the distances: 15 points of each present part
+    even = tto.match_points_from_parts(pts, nrm, present, n=30)
+    assert np.bincount(even[2]).tolist() == [15, 15]
+    bad = [(dict(match="closest"), "match must be one of"),
+           (dict(match="nearest"), "needs distances"),
+           (dict(match="nearest", distances=dist[:, :10]), r"distances must have shape \(3, 50\)"),
+           (dict(match="nearest", distances=np.where(dist > 0.9, np.nan, dist)), "non-negative"),
+           (dict(match="nearest", distances=-dist), "non-negative"),
+           (dict(match="nearest", distances=dist, n=101), "only 100")]
+    for kwargs, message in bad:
+        with pytest.raises(ValueError, match=message):
+            tto.match_points_from_parts(pts, nrm, present, **{"n": 30, **kwargs})
+
+
+def test_optimisation_and_objective_use_the_nearest_rule_when_asked(shipped):
+    net, pp = shipped["mug"]
+    dist = pp.joint_distance
+    r = tto.test_time_optimize(net, pp.points, pp.normals, pp.present, rounds=1, match="nearest",
+                               distances=dist)
+    again = tto.match_points_from_parts(pp.points, pp.normals, pp.present, match="nearest", distances=dist)
+    np.testing.assert_array_equal(again[2], r.match_labels)
+    assert np.bincount(r.match_labels).tolist() != [512, 512]           # not the even split
+    start = tto.tto_objective(net, pp.points, pp.normals, pp.present, match="nearest", distances=dist)
+    assert r.objective_before == pytest.approx(start, rel=1e-6)
+    assert start != pytest.approx(tto.tto_objective(net, pp.points, pp.normals, pp.present), rel=1e-3)
+
+
 # ----------------------------------------------------------------------------- the shipped networks
 
 @pytest.mark.parametrize("category", ["mug", "chair"])
