@@ -213,9 +213,8 @@ def _match_index(present: np.ndarray, n: int, n_points: int, distances=None):
     if n > int(present.sum()) * n_points:
         raise ValueError(f"n={n} match points, but the {int(present.sum())} present part(s) have only "
                          f"{int(present.sum()) * n_points} points")
-    d = np.where(present[:, None], distances, np.nan)          # absent parts never chosen
-    flat = np.flatnonzero(present.repeat(n_points))
-    pick = flat[np.argsort(d.ravel()[flat], kind="stable")[:n]]
+    flat = np.flatnonzero(present.repeat(n_points))            # the present parts' points only
+    pick = flat[np.argsort(distances.ravel()[flat], kind="stable")[:n]]
     pick.sort()
     return pick // n_points, pick % n_points
 
