@@ -12,7 +12,7 @@ test set.
 
 Run from the repository root, with the virtual environment active::
 
-    python benchmarks/tto_validation.py                 # 4 chairs + 4 mugs, 2 protocols, every setting
+    python benchmarks/tto_validation.py                 # 4 chairs + 4 mugs, 2 protocols, 7 settings
     python benchmarks/tto_validation.py --count 2 --categories mug
     python benchmarks/tto_validation.py --count 6 --variants "no TTO" "lite, monotone, 10 rounds, nearest"
 
@@ -51,13 +51,15 @@ VARIANTS = (
     ("lite, monotone", 25, dict(LITE, step_rule="monotone")),
     ("lite, monotone, patience 3", 25, dict(LITE, step_rule="monotone", patience=3)),
     ("lite, monotone, 10 rounds", 10, dict(LITE, step_rule="monotone")),
-    # added later, run with --variants (results/tto_validation.md has the seven above)
+    # added later, run only when named with --variants (results/tto_validation.md has the seven above)
     ("lite, monotone, 10 rounds, transforms only", 10, dict(LITE, lr_decoder=1e-12, step_rule="monotone")),
     ("lite, monotone, 10 rounds, decoder only", 10, dict(LITE, lr_transform=1e-12, step_rule="monotone")),
     ("lite, monotone, 10 rounds, nearest", 10, dict(LITE, step_rule="monotone", match="nearest")),
     ("lite, monotone, nearest", 25, dict(LITE, step_rule="monotone", match="nearest")),
     ("paper, monotone, nearest", 25, dict(PAPER, step_rule="monotone", match="nearest")),
 )
+#: What runs without ``--variants``: the seven of ``results/tto_validation.md``.
+DEFAULT_VARIANTS = tuple(name for name, _, _ in VARIANTS[:7])
 
 
 def training_seeds(count: int) -> list:
@@ -83,11 +85,11 @@ def main(argv=None):
     parser.add_argument("--json", default=None, help="also write the rows here")
     parser.add_argument("--joints", nargs="*", default=[], metavar="CATEGORY=PATH",
                         help="a joint network checkpoint to use instead of the shipped one")
-    parser.add_argument("--variants", nargs="+", default=None, metavar="NAME",
+    parser.add_argument("--variants", nargs="+", default=list(DEFAULT_VARIANTS), metavar="NAME",
                         choices=[name for name, _, _ in VARIANTS],
-                        help="run only these variants (default: all), e.g. 'no TTO'")
+                        help="the variants to run, by name (default: the seven of results/tto_validation.md)")
     args = parser.parse_args(argv)
-    variants = [v for v in VARIANTS if args.variants is None or v[0] in args.variants]
+    variants = [v for v in VARIANTS if v[0] in args.variants]
     joints = dict(spec.split("=", 1) for spec in args.joints)
     torch.set_num_threads(1)
     rows = []
