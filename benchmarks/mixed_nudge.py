@@ -27,25 +27,20 @@ from coalesce_lite.erosion import boundary_loops
 from coalesce_lite.evaluation import connection, protocol_input
 
 
-def loop_distances(placed: dict, part: str) -> list:
-    """Per loop of ``placed[part]``: (vertices, centre, median and minimum distance to the other parts)."""
-    others = trimesh.util.concatenate([m for name, m in placed.items() if name != part])
-    rows = []
-    for loop in boundary_loops(placed[part]):
-        v = np.asarray(placed[part].vertices)[loop]
-        _, d, _ = trimesh.proximity.closest_point(others, v)
-        rows.append((len(loop), v.mean(axis=0), float(np.median(d)), float(d.min())))
-    return rows
+def loops_near_others(placed: dict, part: str):
+    """The loops of ``placed[part]`` against the other placed parts, computed once.
 
-
-def towards_others(placed: dict, part: str) -> np.ndarray:
-    """Unit vector from the nearer half of the part's loop vertices to their closest points elsewhere."""
+    Returns ``(loops, vertices, closest, distance)``: the loops of
+    :func:`~coalesce_lite.erosion.boundary_loops`, their vertices one loop after the other
+    (K, 3), the closest points on the other parts (K, 3) and the distances (K,) (the
+    exact point-to-triangle distances of ``coalesce_lite.metrics.loop_distances``, here with
+    the points, which that function does not return).
+    """
     others = trimesh.util.concatenate([m for name, m in placed.items() if name != part])
-    v = np.concatenate([np.asarray(placed[part].vertices)[loop] for loop in boundary_loops(placed[part])])
-    closest, d, _ = trimesh.proximity.closest_point(others, v)
-    near = d <= np.median(d)
-    offset = (closest - v)[near].mean(axis=0)
-    return offset / np.linalg.norm(offset)
+    loops = boundary_loops(placed[part])
+    vertices = np.concatenate([np.asarray(placed[part].vertices)[loop] for loop in loops])
+    closest, distance, _ = trimesh.proximity.closest_point(others, vertices)
+    return loops, vertices, closest, distance
 
 
 def main(argv=None) -> int:
@@ -62,11 +57,17 @@ def main(argv=None) -> int:
     if args.part not in inp.parts:
         parser.error(f"mixed {args.category} {args.seed} has no {args.part!r} (sources {inp.params['sources']})")
     placed = assemble(inp.parts, args.category, tto_rounds=0).stages["aligned"]
+    loops, vertices, closest, distance = loops_near_others(placed, args.part)
     print(f"mixed {args.category} {args.seed}, sources {inp.params['sources']}; loops of the {args.part}:")
-    for i, (n, centre, median, low) in enumerate(loop_distances(placed, args.part)):
-        print(f"  loop {i}: {n} vertices, centre {np.round(centre, 3).tolist()}, distance to the other parts "
-              f"median {median:.3f}, min {low:.3f}")
-    direction = towards_others(placed, args.part)
+    start = np.cumsum([0] + [len(loop) for loop in loops])
+    for i, (lo, hi) in enumerate(zip(start, start[1:])):
+        d = distance[lo:hi]
+        print(f"  loop {i}: {hi - lo} vertices, centre {np.round(vertices[lo:hi].mean(axis=0), 3).tolist()}, "
+              f"distance to the other parts median {np.median(d):.3f}, min {d.min():.3f}")
+    # towards the others: the mean offset of the nearer half of the loop vertices to their closest points
+    near = distance <= np.median(distance)
+    direction = (closest - vertices)[near].mean(axis=0)
+    direction /= np.linalg.norm(direction)
     print(f"sliding the {args.part} along {np.round(direction, 3).tolist()}")
     print("| step | pieces | joined | " + " | ".join(f"reach {n}" for n in data_gen.PART_NAMES[args.category])
           + " |\n|---:|---:|---|" + "---:|" * len(data_gen.PART_NAMES[args.category]))
